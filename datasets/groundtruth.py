@@ -61,6 +61,12 @@ class StateTrajectory:
     def __len__(self) -> int:
         return int(self.t_ns.shape[0])
 
+    def until(self, t_ns: int) -> StateTrajectory:
+        """The states up to ``t_ns`` (inclusive): a prefix of a session needs only its part."""
+        n = int(np.searchsorted(self.t_ns, t_ns, side="right"))
+        part = (self.p_W_B, self.q_W_B, self.v_W_B, self.b_g, self.b_a)
+        return StateTrajectory(self.t_ns[:n], *(a[:n] for a in part))
+
     def poses(self) -> np.ndarray:
         """``T_W_B`` of every state, shape (N, 4, 4)."""
         T = np.tile(np.eye(4), (len(self), 1, 1))

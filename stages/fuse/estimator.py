@@ -81,7 +81,7 @@ def _run(
         inputs.gravity,
         config.init,
         gnss_for_init,
-        None if inputs.gauge is None else inputs.gauge(int(times[0])),
+        None if inputs.gauge is None else inputs.gauge(times[:1])[0],
     )
     run.notes.extend(init.notes)
     run.factorization = config.solver.factorization

@@ -50,9 +50,10 @@ class FusionInputs:
     imu_config: ImuConfig
     gravity: float
     gnss: GnssFixes | None = None
-    gauge: Callable[[int], np.ndarray] | None = None
-    """``T_W_B`` at a time, whose yaw and position fix the world frame at the first keyframe
-    (the ground truth, so that outputs share its frame); None: yaw 0 at the origin."""
+    gauge: Callable[[np.ndarray], np.ndarray] | None = None
+    """``T_W_B`` at given times, shape (N, 4, 4); its yaw and position at the first keyframe
+    fix the world frame (the ground truth, so that outputs share its frame); None: yaw 0 at
+    the origin."""
 
 
 @dataclass

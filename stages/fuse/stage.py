@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 from hybridnav.datasets.dataset import Dataset, ImuArrays
 from hybridnav.datasets.geometry import invert_T, is_rigid, quat_wxyz_to_R
+from hybridnav.datasets.groundtruth import StateTrajectory
 from hybridnav.datasets.simulate.gnss_fixes import read_gnss
 from hybridnav.datasets.yamlio import load_yaml, matrix_from_yaml
 from hybridnav.pipeline.errors import ConfigError, FusionError
@@ -107,7 +108,17 @@ def _imu_arrays(ds: Dataset, name: str, max_duration_s: float | None) -> ImuArra
     )
 
 
-def _inputs(ds: Dataset, config: FuseConfig) -> FusionInputs:
+def _truth(ds: Dataset, imu: ImuArrays, max_duration_s: float | None) -> StateTrajectory | None:
+    """The ground truth over the fused span: with ``max_duration_s``, only the part up to
+    the end of the IMU data read, so that a short prefix of a long session costs what a
+    short session costs (the truth is written and interpolated)."""
+    truth = ds.ground_truth.states if ds.ground_truth is not None else None
+    if truth is None or max_duration_s is None:
+        return truth
+    return truth.until(int(imu.t_ns[-1]))
+
+
+def _inputs(ds: Dataset, config: FuseConfig) -> tuple[FusionInputs, StateTrajectory | None]:
     imu_name = next(iter(ds.imus), None)
     if imu_name is None:
         raise FusionError(f"{ds.root}: no IMU in the dataset (the graph is built on one)")
@@ -115,12 +126,12 @@ def _inputs(ds: Dataset, config: FuseConfig) -> FusionInputs:
     if imu.t_ns.size < 2:
         raise FusionError(f"{ds.root / imu_name}: fewer than two IMU samples")
     gnss = read_gnss(ds.root) if ds.source_format == "native" else None
-    truth = ds.ground_truth.states if ds.ground_truth is not None else None
+    truth = _truth(ds, imu, config.max_duration_s)
     frame = config.init.world_frame
     gauge = None
     if truth is not None and len(truth) > 1 and frame in ("auto", "groundtruth"):
         gauge = truth_pose(truth)
-    return FusionInputs(imu, ds.imus[imu_name], ds.info.gravity, gnss, gauge)
+    return FusionInputs(imu, ds.imus[imu_name], ds.info.gravity, gnss, gauge), truth
 
 
 def _metrics(
@@ -129,6 +140,7 @@ def _metrics(
     inputs: FusionInputs,
     result: FusionResult,
     frontend: SensorFrontend,
+    truth: StateTrajectory | None,
 ) -> dict:
     counts = result.counts
     used = [k for k, n in counts["added"].items() if n > 0]
@@ -182,7 +194,6 @@ def _metrics(
             config.gnss.outages,
             int(result.keyframe_t_ns[0]),
         )
-    truth = ds.ground_truth.states if ds.ground_truth is not None else None
     if truth is not None and len(truth) > 1:
         shared = inputs.gauge is not None or bool(counts["added"]["gnss"])
         m["evaluation"] = evaluate(result, truth, shared)
@@ -194,7 +205,7 @@ def run(ctx: StageContext) -> None:
     config = ctx.config
     assert isinstance(config, FuseConfig)
     ds = ctx.dataset
-    inputs = _inputs(ds, config)
+    inputs, truth = _inputs(ds, config)
     rig = sensor_rig(ds, ctx.calibration)
     frontend = SensorFrontend(ds, rig, config)
     out = ctx.work_dir
@@ -210,7 +221,6 @@ def run(ctx: StageContext) -> None:
         covs = np.full((result.keyframe_t_ns.size, 6, 6), np.nan)
         ctx.notes.append("marginal covariances not computed (solver.covariances false)")
     write_covariances(out / "trajectory_fused_cov.csv", result.keyframe_t_ns, covs)
-    truth = ds.ground_truth.states if ds.ground_truth is not None else None
     if truth is not None and len(truth):
         step = config.dense_decimation
         with TumWriter(out / "trajectory_gt.tum") as gt:
@@ -220,7 +230,7 @@ def run(ctx: StageContext) -> None:
                 T[:, :3, :3] = quat_wxyz_to_R(truth.q_W_B[rows])
                 T[:, :3, 3] = truth.p_W_B[rows]
                 gt.write(truth.t_ns[rows], T)
-    metrics = _metrics(ds, config, inputs, result, frontend)
+    metrics = _metrics(ds, config, inputs, result, frontend, truth)
     write_json(out / "fuse_metrics.json", metrics)
     ctx.notes.extend(metrics["notes"])
     skipped = {k: n for k, n in result.counts["skipped"].items() if n}

@@ -2,9 +2,6 @@
 
 * dense: from every optimised keyframe state (pose, velocity, bias), the IMU
   is propagated to the next keyframe; the map stage de-skews scans with it.
-
-Both come out in chunks, written to their files as they are made, so that a
-long session's IMU-rate trajectories never have to be in memory at once.
 * IMU-only: the same IMU integrated alone from the same initial state and
   initial bias estimate — the strapdown INS without any correction.  It is
   integrated keyframe interval by keyframe interval, each interval starting
@@ -12,6 +9,9 @@ long session's IMU-rate trajectories never have to be in memory at once.
   preintegration (``tests/stages/fuse/test_imu_only.py`` checks that against a
   single GTSAM ``NavState`` prediction) but keeps the preintegrated
   quantities small.
+
+Both come out in chunks, written to their files as they are made, so that a
+long session's IMU-rate trajectories never have to be in memory at once.
 """
 
 from __future__ import annotations
