@@ -4,7 +4,7 @@ Usage: ``.venv/bin/python -m benchmarks.bench_fuse [--sessions DIR] [--quick]
 [--only accuracy,ablation,growth,kitti,backpack]``
 
 * accuracy: simulated 5-minute sessions (``--scene urban`` seed 9001 and
-  ``--scene corridor`` seed 9002, default IMU grade, GNSS off) fused with the
+  ``--scene corridor`` seed 9002, default IMU grade and camera, GNSS off) fused with the
   true ``T_CL`` as ``--calibration``: ATE after SE(3) alignment as % of the
   distance (goal ≤ 0.5 %), the IMU-only ATE over the fused one (goal ≥ 100),
   the share of keyframes inside the 95 % NEES bound (goal ≥ 90 %), and the
@@ -45,10 +45,18 @@ ABLATION = ("imu", "hybrid", "bearing", "scan_matching")
 REAL = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "real"
 
 
-def _session(root: Path, scene: str, duration_s: float, seed: int, scale: float = 1.0) -> Path:
-    """A simulated session, generated on first use."""
+def _session(
+    root: Path, scene: str, duration_s: float, seed: int, scale: float | None = None
+) -> Path:
+    """A simulated session, generated on first use (``scale`` None: the default camera)."""
     from hybridnav.datasets.simulate.navigation import simulate_navigation
-    from hybridnav.datasets.simulate.navigation_options import navigation_config
+    from hybridnav.datasets.simulate.navigation_options import (
+        NavigationSimConfig,
+        navigation_config,
+    )
+
+    if scale is None:
+        scale = NavigationSimConfig.model_fields["image_scale"].default
 
     path = root / f"{scene}_{duration_s:g}s_seed{seed}_scale{scale:g}"
     if not path.is_dir():

@@ -6,8 +6,8 @@ Usage: ``.venv/bin/python -m benchmarks.bench_simulate [--quick] [--skip-long]
 Every case runs in its own child process (so that its peak RSS is its own),
 writing into a temporary folder that is deleted afterwards:
 
-* a 5-minute urban session with every default (1024×768 camera at 10 Hz,
-  laser at 40 Hz, IMU at 200 Hz), then the same at ``--image-scale 0.5``;
+* a 5-minute urban session with every default (640×480 camera at 10 Hz,
+  laser at 40 Hz, IMU at 200 Hz), then the same at ``--image-scale 1`` (1024×768);
 * the 60 s urban session the demo uses (``--image-scale 0.5``), goal < 30 s;
 * IMU + laser only (``--camera-rate 0``) for 1, 5 and 60 minutes: the peak
   RSS must be flat (everything is streamed to disk as it is generated).
@@ -87,13 +87,13 @@ def main() -> int:
     five = 60.0 if args.quick else 300.0
     print(f"cores: {os.cpu_count()}, load average at start: {os.getloadavg()}")
     if args.only != "memory":
-        full = _run("urban, defaults (1024x768 camera)", {"duration_s": five})
-        half = _run("urban, --image-scale 0.5", {"duration_s": five, "image_scale": 0.5})
+        default = _run("urban, defaults (640x480 camera)", {"duration_s": five})
+        full = _run("urban, --image-scale 1 (1024x768)", {"duration_s": five, "image_scale": 1.0})
         demo = _run(
             "urban 60 s, --image-scale 0.5 (demo)", {"duration_s": 60.0, "image_scale": 0.5}
         )
         print("\nsummary")
-        for r in (full, half):
+        for r in (default, full):
             print(
                 f"  {r['label']}: {r['wall_s'] / five:.2f} x real time wall, "
                 f"{r['cpu_s'] / five:.2f} CPU-s per simulated s (goal < 1 wall on 2 cores)"

@@ -120,8 +120,9 @@ def navigation_command(
     camera_rate: Annotated[float, typer.Option(help="Camera rate (Hz); 0 = no camera.")] = 10.0,
     laser_rate: Annotated[float, typer.Option(help="Laser scan rate (Hz).")] = 40.0,
     image_scale: Annotated[
-        float, typer.Option(help="Scale of the 1024x768 camera (0.5 -> 512x384, faster).")
-    ] = 1.0,
+        float,
+        typer.Option(help="Scale of the 1024x768 camera (0.625 -> 640x480; 1 is 1.7x slower)."),
+    ] = 0.625,
     supersample: Annotated[int, typer.Option(help="Rays per pixel along each axis.")] = 1,
     camera_distortion: Annotated[
         bool, typer.Option("--camera-distortion/--no-camera-distortion", help="Radtan lens.")

@@ -35,8 +35,10 @@ class NavigationSimConfig(BaseModel):
     camera_rate_hz: float = Field(10.0, ge=0.0, le=60.0)
     """Camera frame rate; 0 = no camera."""
     laser_rate_hz: float = Field(40.0, gt=0.0, le=100.0)
-    image_scale: float = Field(1.0, gt=0.0, le=1.0)
-    """Scale of the rig camera's 1024×768 resolution and focal length (0.5 -> 512×384)."""
+    image_scale: float = Field(0.625, gt=0.0, le=1.0)
+    """Scale of the rig camera's 1024×768 resolution and focal length.  The default 0.625
+    (640×480, VGA like most navigation cameras) keeps a session faster than real time on
+    two cores; 1 renders the full 1024×768 at about 1.7× real time."""
     supersample: int = Field(1, ge=1, le=4)
     """Rays per pixel along each axis (anti-aliasing; textures are mip-mapped anyway)."""
     camera_distortion: bool = False
