@@ -10,13 +10,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from hybridnav.datasets import layout
+from hybridnav.datasets.calibration_file import load_calibration_yaml
 from hybridnav.datasets.csvio import read_csv_blocks
-from hybridnav.datasets.geometry import is_rigid, make_T, quat_wxyz_to_R
-from hybridnav.datasets.yamlio import load_yaml, matrix_from_yaml
+from hybridnav.datasets.geometry import make_T, quat_wxyz_to_R
 from hybridnav.pipeline.errors import DatasetError
 
 STATE_COLUMNS = (
@@ -147,15 +146,8 @@ def _read_all(path: Path, n_columns: int) -> tuple[np.ndarray, np.ndarray]:
 def _read_calibration(
     path: Path,
 ) -> tuple[np.ndarray, tuple[float, float, float, float] | None]:
-    data: Any = load_yaml(path)
-    if not isinstance(data, dict) or "T_CL" not in data:
-        raise DatasetError(path, "required key is missing", "key 'T_CL'")
-    try:
-        T_C_L = matrix_from_yaml(data["T_CL"], (4, 4))
-    except ValueError as exc:
-        raise DatasetError(path, str(exc), "key 'T_CL'") from exc
-    if not is_rigid(T_C_L, tol=1e-4):
-        raise DatasetError(path, "not a rigid transform", "key 'T_CL'")
+    data, calibration = load_calibration_yaml(path)
+    T_C_L = calibration.T_C_L
     intrinsics = None
     if "intrinsics" in data:
         values = data["intrinsics"]
@@ -167,6 +159,13 @@ def _read_calibration(
             raise DatasetError(path, "must be 4 finite numbers fx fy cx cy", "key 'intrinsics'")
         intrinsics = (numbers[0], numbers[1], numbers[2], numbers[3])
     return T_C_L, intrinsics
+
+
+def read_stand_poses(path: Path) -> StandPoses:
+    """A stand-pose file (``groundtruth/stand_poses.csv``, or the calibrate stage's
+    ``calibration_stand_poses.csv``: the same columns)."""
+    t, rows = _read_all(path, len(STAND_POSE_COLUMNS))
+    return StandPoses(t, rows.reshape(-1, 4, 4))
 
 
 def read_ground_truth(root: Path) -> GroundTruth | None:
@@ -190,8 +189,7 @@ def read_ground_truth(root: Path) -> GroundTruth | None:
     stand_poses = None
     poses_path = gt_dir / layout.STAND_POSES_CSV
     if poses_path.is_file():
-        t, rows = _read_all(poses_path, len(STAND_POSE_COLUMNS))
-        stand_poses = StandPoses(t, rows.reshape(-1, 4, 4))
+        stand_poses = read_stand_poses(poses_path)
     features = None
     features_path = gt_dir / layout.FEATURES_CSV
     if features_path.is_file():

@@ -11,8 +11,10 @@ SPEC section 2):
   laser points of the latest scan projected into the image through ``T_CL``.
 * ``world/body/laser``: scan0 placed by ``T_B_C·T_CL`` (the calibration used) or its
   ``T_BS``; ``world/body/laser/scan``: its scans; a second laser is ``world/body/laser1``.
-* ``world/stand`` (calibration sessions with truth): the stand pose of every view and
-  its outline; ``world/trajectories/{gt,fused,imu_only}``; ``world/map``.
+* ``world/stand`` (calibration sessions): the stand pose the camera measured in every
+  view (the calibrate stage's ``calibration_stand_poses.csv``) and its outline;
+  ``world/stand_truth``: the true pose and outline, when the session has a truth;
+  ``world/trajectories/{gt,fused,imu_only}``; ``world/map``.
 * ``metrics/...``: position errors and NEES over time.
 
 One timeline, ``time``, from the sensor timestamps (shown as a date for epoch
@@ -31,8 +33,10 @@ import cv2
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
+from hybridnav.datasets.calibration_file import Calibration, read_calibration
 from hybridnav.datasets.dataset import Dataset
 from hybridnav.datasets.geometry import invert_T, quat_wxyz_to_xyzw, transform_points
+from hybridnav.datasets.groundtruth import read_stand_poses
 from hybridnav.datasets.records import CameraFrame, LaserScan
 from hybridnav.datasets.sensors import CameraConfig
 from hybridnav.datasets.stands import CheckerboardStand, Morozov2024Stand, RingStand
@@ -40,13 +44,15 @@ from hybridnav.pipeline.stage import Progress
 from hybridnav.reports.collect import Collected
 from hybridnav.reports.config import ReportConfig
 from hybridnav.reports.trajectory import read_tum
-from hybridnav.stages.map.extrinsics import Calibration, laser_mounts, read_calibration
+from hybridnav.stages.map.extrinsics import laser_mounts
 from matplotlib import colormaps
 
 TIMELINE = "time"
 EPOCH_NS = 10**18
 """Timestamps beyond this (year 2001) are wall-clock epochs, shown as dates."""
 TRAJECTORY_COLORS = {"gt": (40, 40, 40), "fused": (31, 119, 180), "imu_only": (214, 39, 40)}
+STAND_COLOR = (255, 140, 0)
+STAND_TRUTH_COLOR = (40, 40, 40)
 SCAN_BLOCK = 200
 """Scans sent per ``send_columns`` call (bounds the memory of long sessions)."""
 
@@ -320,21 +326,30 @@ def _stand_outline_O(stand: object) -> list[np.ndarray]:
     return strips
 
 
-def _log_stand(rec: rr.RecordingStream, ds: Dataset, time: _Time) -> None:
-    """The true stand pose of every view (``T_W_O = T_B_C·T_C_O``, body fixed) and outline."""
-    gt = ds.ground_truth
-    if gt is None or gt.stand_poses is None or "cam0" not in ds.cameras:
+def _log_stand(rec: rr.RecordingStream, ds: Dataset, c: Collected, time: _Time) -> None:
+    """The stand pose of every view (``T_W_O = T_B_C·T_C_O``, body fixed) with its outline:
+    as measured (``world/stand``) and, with a truth, as it was (``world/stand_truth``)."""
+    if "cam0" not in ds.cameras:
         return
+    measured = c.out_dir / "calibration_stand_poses.csv"
+    gt = ds.ground_truth
+    sources = {
+        "world/stand": (read_stand_poses(measured) if measured.is_file() else None, STAND_COLOR),
+        "world/stand_truth": (gt.stand_poses if gt is not None else None, STAND_TRUTH_COLOR),
+    }
     T_B_C = np.asarray(ds.cameras["cam0"].T_BS)
-    T_W_O = np.einsum("ij,njk->nik", T_B_C, gt.stand_poses.T_C_O)
-    rec.send_columns(
-        "world/stand",
-        indexes=[time.column(gt.stand_poses.t_ns)],
-        columns=rr.Transform3D.columns(translation=T_W_O[:, :3, 3], mat3x3=T_W_O[:, :3, :3]),
-    )
     strips = _stand_outline_O(ds.info.stand)
-    if strips:
-        rec.log("world/stand/outline", rr.LineStrips3D(strips, colors=(255, 140, 0)), static=True)
+    for path, (poses, color) in sources.items():
+        if poses is None or not len(poses.t_ns):
+            continue
+        T_W_O = np.einsum("ij,njk->nik", T_B_C, poses.T_C_O)
+        rec.send_columns(
+            path,
+            indexes=[time.column(poses.t_ns)],
+            columns=rr.Transform3D.columns(translation=T_W_O[:, :3, 3], mat3x3=T_W_O[:, :3, :3]),
+        )
+        if strips:
+            rec.log(f"{path}/outline", rr.LineStrips3D(strips, colors=color), static=True)
 
 
 def _log_paths(rec: rr.RecordingStream, c: Collected) -> None:
@@ -398,7 +413,7 @@ def write_recording(
     mounts = mounts_used(ds, c)
     _log_static(rec, ds, mounts)
     _log_body(rec, ds, c, time, config.rerun_pose_hz)
-    _log_stand(rec, ds, time)
+    _log_stand(rec, ds, c, time)
     _log_paths(rec, c)
     _log_map(rec, c, config.rerun_map_points)
     _log_metrics(rec, c, time)

@@ -21,6 +21,7 @@ STAGE = Stage(
         "calibration.yaml",
         "calibration_*.yaml",
         "calibration_views.csv",
+        "calibration_stand_poses.csv",
         "calibrate_metrics.json",
     ),
     run=run,

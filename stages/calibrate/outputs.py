@@ -7,6 +7,10 @@
 * ``calibration_<method>.yaml``: the same for every method that ran;
 * ``calibration_views.csv``: one row per view (columns in ``VIEW_COLUMNS``);
   empty cells where a value does not exist, never NaN;
+* ``calibration_stand_poses.csv``: the stand pose ``T_C_O`` the camera measured in every
+  view where the target was found (rings or corners), in the columns of the simulator's
+  ``groundtruth/stand_poses.csv``, so that the recording can show the stand poses of a
+  real session, which has no truth;
 * ``calibrate_metrics.json``: per method, the figures of ``metrics.py``
   (errors against the truth when the dataset has it), failures, timings.
 """
@@ -21,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from hybridnav.datasets.groundtruth import STAND_POSE_COLUMNS
 from hybridnav.datasets.yamlio import dump_yaml, matrix_to_yaml, to_plain
 from hybridnav.pipeline.atomic import write_text
 from hybridnav.stages.calibrate.calibrate import CalibrationRun
@@ -129,6 +134,17 @@ def views_csv(run: CalibrationRun) -> str:
             om = run.results[m].outcomes.get(v.t_ns)
             row.append(_num(om.residual if om else None, 4))
         w.writerow(row)
+    return buf.getvalue()
+
+
+def stand_poses_csv(run: CalibrationRun) -> str:
+    """Text of ``calibration_stand_poses.csv``: ``T_C_O`` of every view with a target."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(STAND_POSE_COLUMNS)
+    for v in run.views:
+        if v.target is not None:
+            w.writerow([str(v.t_ns), *(f"{x:.9f}" for x in np.asarray(v.target.T_C_O).ravel())])
     return buf.getvalue()
 
 

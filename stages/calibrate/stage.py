@@ -12,7 +12,12 @@ from hybridnav.stages.calibrate.bootstrap import bootstrap_spread
 from hybridnav.stages.calibrate.calibrate import CalibrationRun, calibrate_dataset
 from hybridnav.stages.calibrate.config import CalibrateConfig
 from hybridnav.stages.calibrate.metrics import method_metrics
-from hybridnav.stages.calibrate.outputs import views_csv, write_calibrations, write_json
+from hybridnav.stages.calibrate.outputs import (
+    stand_poses_csv,
+    views_csv,
+    write_calibrations,
+    write_json,
+)
 from hybridnav.stages.calibrate.overlays import write_overlays
 from hybridnav.stages.calibrate.views import RawView
 
@@ -51,6 +56,7 @@ def write_outputs(
     """Every output file of the stage into ``folder``; returns the metrics document."""
     write_calibrations(folder, run, config)
     write_text(folder / "calibration_views.csv", views_csv(run))
+    write_text(folder / "calibration_stand_poses.csv", stand_poses_csv(run))
     metrics = metrics_document(run, ds, config)
     if config.overlays:
         chosen = run.results[run.chosen]

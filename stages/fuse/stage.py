@@ -14,12 +14,12 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from hybridnav.datasets.calibration_file import read_calibration
 from hybridnav.datasets.dataset import Dataset, ImuArrays
-from hybridnav.datasets.geometry import invert_T, is_rigid, quat_wxyz_to_R
+from hybridnav.datasets.geometry import invert_T, quat_wxyz_to_R
 from hybridnav.datasets.groundtruth import StateTrajectory
 from hybridnav.datasets.simulate.gnss_fixes import read_gnss
-from hybridnav.datasets.yamlio import load_yaml, matrix_from_yaml
-from hybridnav.pipeline.errors import ConfigError, FusionError
+from hybridnav.pipeline.errors import FusionError
 from hybridnav.pipeline.stage import Stage, StageContext
 from hybridnav.stages.fuse.config import FuseConfig
 from hybridnav.stages.fuse.diagnostics import scan_time_offset
@@ -44,33 +44,27 @@ OUTPUTS = (
 )
 
 
-def read_T_C_L(path: Path) -> np.ndarray:
-    """``T_CL`` of a calibration.yaml (SPEC section 6)."""
-    data = load_yaml(path)
-    if not isinstance(data, dict) or "T_CL" not in data:
-        raise ConfigError(path, "required key is missing", "key 'T_CL'")
-    try:
-        T = matrix_from_yaml(data["T_CL"], (4, 4))
-    except ValueError as exc:
-        raise ConfigError(path, str(exc), "key 'T_CL'") from exc
-    if not is_rigid(T, tol=1e-4):
-        raise ConfigError(path, "not a rigid transform", "key 'T_CL'")
-    return T
-
-
 def sensor_rig(ds: Dataset, calibration: Path | None) -> SensorRig:
-    """The camera and laser the front end uses, with ``T_B_L`` and ``T_C_L`` and notes."""
+    """The camera and laser the front end uses, with ``T_B_L`` and ``T_C_L`` and notes.
+
+    The pair is the one the calibration file names (``camera``/``laser`` keys, cam0 and
+    scan0 without them) when the dataset has it, else the first camera and laser: the
+    map and the recording place the laser by the same rule.
+    """
     notes: list[str] = []
+    calib = read_calibration(calibration) if calibration is not None else None
     cam_name = next(iter(ds.cameras), None)
     laser_name = next(iter(ds.lasers), None)
+    if calib is not None and calib.camera in ds.cameras and calib.laser in ds.lasers:
+        cam_name, laser_name = calib.camera, calib.laser
     camera = ds.cameras.get(cam_name) if cam_name else None
     laser = ds.lasers.get(laser_name) if laser_name else None
     T_B_L = None if laser is None or laser.T_BS is None else np.asarray(laser.T_BS)
     T_C_L = None
     if camera is not None and laser is not None:
         T_B_C = np.asarray(camera.T_BS)
-        if calibration is not None:
-            T_C_L = read_T_C_L(calibration)
+        if calib is not None:
+            T_C_L = calib.T_C_L
             T_B_L = T_B_C @ T_C_L
             notes.append(f"T_CL from {calibration}")
         elif T_B_L is not None:

@@ -8,39 +8,9 @@ same way, or the map would not be the cloud the trajectory was estimated with.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from pathlib import Path
-
 import numpy as np
+from hybridnav.datasets.calibration_file import Calibration
 from hybridnav.datasets.dataset import Dataset
-from hybridnav.datasets.geometry import is_rigid
-from hybridnav.datasets.yamlio import load_yaml, matrix_from_yaml
-from hybridnav.pipeline.errors import DatasetError
-
-
-@dataclass(frozen=True)
-class Calibration:
-    """What placing a laser needs from a ``calibration.yaml``: ``T_CL`` and the sensor pair."""
-
-    T_C_L: np.ndarray
-    camera: str = "cam0"
-    laser: str = "scan0"
-    """SPEC section 6 names no sensors; the calibrate stage writes ``camera``/``laser`` keys,
-    and a file without them means cam0 and scan0 (a calibration session's pair)."""
-
-
-def read_calibration(path: Path) -> Calibration:
-    """``T_CL`` (and the sensor names, when written) of a ``calibration.yaml``."""
-    data = load_yaml(path)
-    if not isinstance(data, dict) or "T_CL" not in data:
-        raise DatasetError(path, "no T_CL in the calibration file")
-    try:
-        T = matrix_from_yaml(data["T_CL"], (4, 4))
-    except ValueError as exc:
-        raise DatasetError(path, str(exc), "key 'T_CL'") from exc
-    if not is_rigid(T, tol=1e-4):
-        raise DatasetError(path, "T_CL is not a rigid transform", "key 'T_CL'")
-    return Calibration(T, str(data.get("camera", "cam0")), str(data.get("laser", "scan0")))
 
 
 def laser_mounts(

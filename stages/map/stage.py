@@ -13,13 +13,14 @@ import json
 from typing import Any
 
 import numpy as np
+from hybridnav.datasets.calibration_file import read_calibration
 from hybridnav.pipeline.errors import ConfigError, DatasetError, StageError
 from hybridnav.pipeline.stage import StageContext
 from hybridnav.stages.map.accumulate import Accumulated, accumulate
 from hybridnav.stages.map.cloud import MapCloud, distances_to_mesh, remove_outliers, write_ply
 from hybridnav.stages.map.colorize import ColorStats, colorize
 from hybridnav.stages.map.config import MapConfig
-from hybridnav.stages.map.extrinsics import laser_mounts, read_calibration
+from hybridnav.stages.map.extrinsics import laser_mounts
 from hybridnav.stages.map.poses import PoseTrack
 
 HISTOGRAM_BINS = 40

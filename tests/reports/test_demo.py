@@ -110,6 +110,8 @@ def test_demo_recordings(demo_run: DemoRun) -> None:
             "/world/body/laser/scan",
             "/world/stand",
             "/world/stand/outline",
+            "/world/stand_truth",
+            "/world/stand_truth/outline",
         },
     )
 

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 import yaml
 from hybridnav.datasets.geometry import is_rigid
+from hybridnav.datasets.groundtruth import read_stand_poses
 from hybridnav.pipeline.stage import StageContext
 from hybridnav.stages.calibrate import STAGE, CalibrateConfig
 from hybridnav.stages.calibrate.outputs import VIEW_COLUMNS
@@ -69,6 +70,23 @@ def test_views_csv(cli_out: Path, morozov_session) -> None:
         assert accepted == (reason == "")
         if kinds[int(row[0])] != "valid":
             assert not accepted and reason
+
+
+def test_measured_stand_poses_match_the_truth(cli_out: Path, morozov_session) -> None:
+    """``calibration_stand_poses.csv`` holds the camera's own measurement of every view
+    whose rings were found; on the simulated session it must agree with the truth to well
+    under what the recording shows (1°, 2 cm at 1.2–3 m) and miss only views without rings."""
+    measured = read_stand_poses(cli_out / "calibration_stand_poses.csv")
+    truth = read_stand_poses(morozov_session.path / "groundtruth" / "stand_poses.csv")
+    true_by_t = dict(zip(truth.t_ns.tolist(), truth.T_C_O, strict=True))
+    assert 6 <= len(measured.t_ns) <= 10
+    views = list(csv.reader((cli_out / "calibration_views.csv").open()))[1:]
+    with_target = {int(r[0]) for r in views if r[4] not in ("", "0")}
+    assert set(measured.t_ns.tolist()) == with_target
+    for t, T in zip(measured.t_ns.tolist(), measured.T_C_O, strict=True):
+        D = np.linalg.solve(true_by_t[t], T)
+        angle = np.degrees(np.arccos(np.clip((np.trace(D[:3, :3]) - 1) / 2, -1, 1)))
+        assert angle < 1.0 and np.linalg.norm(D[:3, 3]) < 0.02, t
 
 
 def test_no_nan_in_any_output(cli_out: Path) -> None:
