@@ -205,6 +205,12 @@ def map_section(c: Collected, fw: FigureWriter) -> Section | None:
         ("95th percentile (mm)", fmt(d.get("p95_m"), 3, 1000)),
         ("mean / laser range σ", fmt(d.get("mean_over_range_sigma"), 3)),
     ]
+    a = m.get("distance_to_world_aligned") or {}
+    if a:
+        rows += [
+            ("mean distance after SE(3) alignment (mm)", fmt(a.get("mean_m"), 3, 1000)),
+            ("95th percentile after alignment (mm)", fmt(a.get("p95_m"), 3, 1000)),
+        ]
     blocks: list[Block] = [Table(("figure", "value"), tuple(rows), "map_metrics.json")]
     cloud = c.cloud
     if cloud is not None and len(cloud.points_W):

@@ -4,7 +4,11 @@ Reads the trajectory the fuse stage wrote (``trajectory_fused_dense.tum`` by
 default), places every laser beam in the world at its own time, averages the
 beams into voxels, drops statistical outliers, colours what the camera saw and,
 when the dataset has the scene's surfaces (``groundtruth/world.ply``), measures
-how far the map lies from them.
+how far the map lies from them: as built, and after the SE(3) that lays the mapped
+trajectory onto the truth (evo's ATE alignment).  A GNSS-denied estimate's frame
+differs from the truth's by its unobservable drift (heading, and the tilt the
+accelerometer bias leaves); the aligned figure is the map's shape error without
+it, the map analogue of the aligned ATE.
 """
 
 from __future__ import annotations
@@ -13,7 +17,9 @@ import json
 from typing import Any
 
 import numpy as np
+from evo.core.geometry import umeyama_alignment
 from hybridnav.datasets.calibration_file import read_calibration
+from hybridnav.datasets.groundtruth import StateTrajectory
 from hybridnav.pipeline.errors import ConfigError, DatasetError, StageError
 from hybridnav.pipeline.stage import StageContext
 from hybridnav.stages.map.accumulate import Accumulated, accumulate
@@ -24,6 +30,9 @@ from hybridnav.stages.map.extrinsics import laser_mounts
 from hybridnav.stages.map.poses import PoseTrack
 
 HISTOGRAM_BINS = 40
+ALIGN_STEP_NS = 500_000_000
+"""The mapped trajectory and the truth are compared every 0.5 s for the alignment (the
+fuse stage's keyframe interval, at which its aligned ATE is computed)."""
 
 
 def _mounts(ctx: StageContext, config: MapConfig) -> dict[str, np.ndarray]:
@@ -62,12 +71,30 @@ def _distance_metrics(distances: np.ndarray, range_sigma: float) -> dict[str, An
     }
 
 
+def _aligned_to_truth(
+    points_W: np.ndarray, track: PoseTrack, truth: StateTrajectory
+) -> np.ndarray | None:
+    """The map moved by the SE(3) (Umeyama on positions, no scale, as evo aligns for the
+    ATE) that best lays the mapped trajectory onto the truth; None without overlap."""
+    t0, t1 = track.span_ns
+    t = np.arange(max(t0, int(truth.t_ns[0])), min(t1, int(truth.t_ns[-1])) + 1, ALIGN_STEP_NS)
+    if t.size < 3:
+        return None
+    _, p_est = track.at(t)
+    rel = (truth.t_ns - truth.t_ns[0]).astype(float)
+    q = (t - truth.t_ns[0]).astype(float)
+    p_gt = np.column_stack([np.interp(q, rel, truth.p_W_B[:, k]) for k in range(3)])
+    R, shift, _ = umeyama_alignment(p_est.T, p_gt.T)
+    return points_W @ R.T + shift
+
+
 def _metrics(
     ctx: StageContext,
     config: MapConfig,
     acc: Accumulated,
     cloud: MapCloud,
     color: ColorStats | None,
+    track: PoseTrack,
 ) -> dict[str, Any]:
     ds = ctx.dataset
     sigma = max((ds.lasers[n].range_sigma for n in acc.stats), default=0.0)
@@ -87,12 +114,21 @@ def _metrics(
             else None
         ),
         "distance_to_world": None,
+        "distance_to_world_aligned": None,
     }
-    world = ds.ground_truth.world_ply if ds.ground_truth is not None else None
+    gt = ds.ground_truth
+    world = gt.world_ply if gt is not None else None
     if world is not None and len(cloud.points_W):
         metrics["distance_to_world"] = _distance_metrics(
             distances_to_mesh(cloud.points_W, world), sigma
         )
+        aligned = None
+        if gt is not None and gt.states is not None and len(gt.states) > 1:
+            aligned = _aligned_to_truth(cloud.points_W, track, gt.states)
+        if aligned is not None:
+            metrics["distance_to_world_aligned"] = _distance_metrics(
+                distances_to_mesh(aligned, world), sigma
+            )
     return metrics
 
 
@@ -142,6 +178,6 @@ def run(ctx: StageContext) -> None:
         rgb[colored] = cam_rgb[colored]
     cloud = MapCloud(points, rgb, colored)
     write_ply(ctx.work_dir / "map.ply", cloud)
-    metrics = _metrics(ctx, config, acc, cloud, stats)
+    metrics = _metrics(ctx, config, acc, cloud, stats, track)
     text = json.dumps(metrics, indent=2, allow_nan=False) + "\n"
     (ctx.work_dir / "map_metrics.json").write_text(text, encoding="utf-8")

@@ -9,16 +9,27 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from hybridnav.datasets.geometry import invert_T, make_T
+from hybridnav.datasets.geometry import invert_T, make_T, quat_xyzw_to_wxyz
+from hybridnav.datasets.groundtruth import StateTrajectory
 from hybridnav.datasets.native import open_native
+from hybridnav.datasets.native_writer import GroundTruthWriter
 from hybridnav.datasets.simulate.raycast import cast
 from hybridnav.pipeline.stage import StageContext
 from hybridnav.stages.map import STAGE, MapConfig
 from hybridnav.stages.map.cloud import distances_to_mesh, read_ply
 from hybridnav.stages.map.colorize import normalised_bounds, project, zbuffer
 from hybridnav.stages.map.colorize import visible as visible_mask
+from scipy.spatial.transform import Rotation
 
-from .conftest import COLORS_RGB, RANGE_SIGMA, Scene, body_pose, raycasting_scene, surface_names
+from .conftest import (
+    COLORS_RGB,
+    DURATION_S,
+    RANGE_SIGMA,
+    Scene,
+    body_pose,
+    raycasting_scene,
+    surface_names,
+)
 
 COLOR_TOLERANCE = 60
 """Largest per-channel difference (of 255) between a point's colour and its surface's: the
@@ -159,3 +170,42 @@ def test_zbuffer_visibility_against_ray_casting(color_scene: Scene, default_map:
     assert hidden > 500 and visible > 10_000
     assert hidden_caught >= 0.6 * hidden
     assert visible_lost <= 0.05 * visible
+
+
+def test_aligned_distance_removes_a_frame_offset(
+    color_scene: Scene, default_map: Path, tmp_path: Path
+) -> None:
+    """A trajectory that is the truth in a rotated and shifted frame (what a GNSS-denied
+    estimate's unobservable heading and tilt do) builds a map off the true surfaces;
+    after the trajectory's SE(3) alignment to the truth it lies on them again, as the map
+    along the truth does."""
+    root = tmp_path / "session"
+    shutil.copytree(color_scene.root, root)
+    t = np.arange(0.0, DURATION_S + 0.1, 0.005)
+    R, p = body_pose(t)
+    zeros = np.zeros((len(t), 3))
+    states = StateTrajectory(
+        np.round(t * 1e9).astype(np.int64), p, quat_xyzw_to_wxyz(R.as_quat()), zeros, zeros, zeros
+    )
+    GroundTruthWriter(root).write_states(states)
+    offset = Rotation.from_euler("xyz", [0.5, -0.4, 2.0], degrees=True)
+    shift = np.array([0.15, -0.1, 0.05])
+    out = tmp_path / "out"
+    out.mkdir()
+    tb = np.arange(-0.1, DURATION_S + 0.2, 0.005)
+    Rb, pb = body_pose(tb)
+    q = (offset * Rb).as_quat()
+    pw = offset.apply(pb) + shift
+    (out / "trajectory_fused_dense.tum").write_text(
+        "\n".join(
+            f"{ti:.9f} " + " ".join(f"{v:.12g}" for v in (*pi, *qi))
+            for ti, pi, qi in zip(tb, pw, q, strict=True)
+        )
+        + "\n"
+    )
+    metrics = run_map(root, out, tmp_path / "work", color=False)
+    along_truth = json.loads((default_map / "map_metrics.json").read_text())["distance_to_world"]
+    assert metrics["distance_to_world"]["mean_m"] > 5 * RANGE_SIGMA
+    aligned = metrics["distance_to_world_aligned"]
+    assert aligned["mean_m"] <= 1.5 * RANGE_SIGMA
+    assert aligned["mean_m"] == pytest.approx(along_truth["mean_m"], abs=0.2 * RANGE_SIGMA)
