@@ -115,6 +115,11 @@ def key_figures(
         ("map points", _get(navigation, "map", "points"), ""),
         ("map mean distance to world", _get(dist, "mean_m"), "m"),
         ("map 95th pct distance", _get(dist, "p95_m"), "m"),
+        (
+            "map mean distance, aligned",
+            _get(navigation, "map", "distance_to_world_aligned", "mean_m"),
+            "m",
+        ),
         ("stage wall time, both runs", wall, "s"),
     ]
 

@@ -44,6 +44,10 @@ FIGURES = {
     "map points": ("navigation", ["map", "points"]),
     "map mean distance to world": ("navigation", ["map", "distance_to_world", "mean_m"]),
     "map 95th pct distance": ("navigation", ["map", "distance_to_world", "p95_m"]),
+    "map mean distance, aligned": (
+        "navigation",
+        ["map", "distance_to_world_aligned", "mean_m"],
+    ),
 }
 """Every row of the demo's table and where metrics.json holds it (independent of the CLI)."""
 
