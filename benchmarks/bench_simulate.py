@@ -9,6 +9,8 @@ writing into a temporary folder that is deleted afterwards:
 * a 5-minute urban session with every default (640×480 camera at 10 Hz,
   laser at 40 Hz, IMU at 200 Hz), then the same at ``--image-scale 1`` (1024×768);
 * the 60 s urban session the demo uses (``--image-scale 0.5``), goal < 30 s;
+* a 60 s urban session with every default: its peak RSS against the 5-minute one
+  (the camera's frames are written as they are rendered, so memory must not grow);
 * IMU + laser only (``--camera-rate 0``) for 1, 5 and 60 minutes: the peak
   RSS must be flat (everything is streamed to disk as it is generated).
 
@@ -92,6 +94,7 @@ def main() -> int:
         demo = _run(
             "urban 60 s, --image-scale 0.5 (demo)", {"duration_s": 60.0, "image_scale": 0.5}
         )
+        minute = _run("urban 60 s, defaults", {"duration_s": 60.0})
         print("\nsummary")
         for r in (default, full):
             print(
@@ -99,6 +102,10 @@ def main() -> int:
                 f"{r['cpu_s'] / five:.2f} CPU-s per simulated s (goal < 1 wall on 2 cores)"
             )
         print(f"  demo session: {demo['wall_s']:.1f} s for 60 s (goal < 30 s)")
+        print(
+            f"  peak RSS with the default camera: {minute['peak_rss_mb']:.0f} MB for 60 s, "
+            f"{default['peak_rss_mb']:.0f} MB for {five:g} s"
+        )
     if args.only == "speed":
         return 0
     memory = []
