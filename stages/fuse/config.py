@@ -122,12 +122,11 @@ class HybridSettings(_Section):
     """The hybrid bearing–range factor and camera bearings."""
 
     bearing_sigma_px: float = Field(3.0, gt=0.0)
-    """Feature position noise in pixels (turned into radians with the focal length).  3 px,
-    not the 1–2 px of KLT's own precision, because a track also drifts along the
-    texture and lands on a slightly different point from view to view: with 2 px the
-    5-minute corridor session at 640×480 was overconfident in yaw (62 % of poses inside
-    the 95 % NEES bound); 3 px gave 93–99 % on every benchmark session, at both camera
-    sizes, for at most 0.016 % of the distance in ATE."""
+    """Feature position noise in pixels (turned into radians with the focal length).  3 px
+    is measured, not derived: with 2 px the 5-minute corridor benchmark session at
+    640×480 was overconfident in yaw (62 % of poses inside the 95 % NEES bound); 3 px
+    gave 95.7–99.5 % on every session tried, at both camera sizes, for at most 0.016 %
+    of the distance in ATE (README, Fusion)."""
     range_sigma_m: float | None = Field(None, gt=0.0)
     """Range noise; ``None`` = the laser's ``range_sigma`` times ``range_sigma_scale``."""
     range_sigma_scale: float = Field(2.0, gt=0.0)
