@@ -131,8 +131,13 @@ class HybridSettings(_Section):
     """Range noise; ``None`` = the laser's ``range_sigma`` times ``range_sigma_scale``."""
     range_sigma_scale: float = Field(2.0, gt=0.0)
     """Inflation of the laser's range noise for the interpolation along the line."""
-    line_tolerance_px: float = Field(1.5, gt=0.0)
-    """A feature closer than this to the projected laser line gets a laser range."""
+    line_tolerance_px: float = Field(0.75, gt=0.0)
+    """A feature closer than this to the projected laser line gets a laser range.  A
+    feature off the line looks at a point off the laser plane, whose range differs from
+    the laser's by an amount the range σ does not model (it depends on the surface
+    across the line, which a 2D laser does not see); 0.75 px instead of 1.5 px kept about
+    half the hybrid measurements and lowered the ATE on every benchmark session tried
+    (README, Fusion)."""
     max_range_jump_m: float = Field(0.2, gt=0.0)
     """No range across a depth discontinuity: neighbouring beams must differ less than this."""
     huber_k: float = Field(1.345, gt=0.0)

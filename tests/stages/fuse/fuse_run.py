@@ -13,11 +13,14 @@ from hybridnav.stages.fuse.config import FuseConfig
 
 NOISE_FREE = {
     "scan_matching": {"min_sigma_m": 0.002, "min_sigma_rad": 0.0002},
-    "hybrid": {"bearing_sigma_px": 1.0},
+    "hybrid": {"bearing_sigma_px": 1.0, "line_tolerance_px": 1.5},
     "frontend": {"max_features": 150},
 }
 """Noise-free sensors warrant tighter noise than the defaults (tuned on noisy sessions): no
-floor on the ICP sigma, one-pixel features, more of them."""
+floor on the ICP sigma, one-pixel features, more of them, and laser ranges for features
+up to 1.5 px from the line (the default 0.75 px was chosen on the noisy 5-minute
+benchmark sessions; on this 10 s session it halves the hybrid ranges and the unaligned
+error reaches 1.1 cm)."""
 
 
 def run_fuse(
