@@ -15,8 +15,9 @@ import numpy as np
 from hybridnav.datasets import layout
 from hybridnav.datasets.calibration_file import load_calibration_yaml
 from hybridnav.datasets.csvio import read_csv_blocks
-from hybridnav.datasets.geometry import make_T, quat_wxyz_to_R
+from hybridnav.datasets.geometry import make_T, quat_wxyz_to_R, quat_wxyz_to_xyzw
 from hybridnav.pipeline.errors import DatasetError
+from scipy.spatial.transform import Rotation, Slerp
 
 STATE_COLUMNS = (
     "#timestamp",
@@ -65,6 +66,17 @@ class StateTrajectory:
         n = int(np.searchsorted(self.t_ns, t_ns, side="right"))
         part = (self.p_W_B, self.q_W_B, self.v_W_B, self.b_g, self.b_a)
         return StateTrajectory(self.t_ns[:n], *(a[:n] for a in part))
+
+    def poses_at(self, t_ns: np.ndarray) -> np.ndarray:
+        """``T_W_B`` at times ``t_ns`` (clipped to the span), shape (N, 4, 4): slerp on the
+        rotation, linear on the position, as evo's interpolation sync does."""
+        t = (self.t_ns - self.t_ns[0]) * 1e-9
+        s = np.clip((np.asarray(t_ns, dtype=np.int64) - self.t_ns[0]) * 1e-9, t[0], t[-1])
+        slerp = Slerp(t, Rotation.from_quat(quat_wxyz_to_xyzw(self.q_W_B)))
+        T = np.tile(np.eye(4), (s.size, 1, 1))
+        T[:, :3, :3] = slerp(s).as_matrix()
+        T[:, :3, 3] = np.column_stack([np.interp(s, t, self.p_W_B[:, i]) for i in range(3)])
+        return T
 
     def poses(self) -> np.ndarray:
         """``T_W_B`` of every state, shape (N, 4, 4)."""

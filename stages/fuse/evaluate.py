@@ -7,10 +7,7 @@ judged on exactly the same poses.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
-from hybridnav.datasets.geometry import quat_wxyz_to_xyzw
 from hybridnav.datasets.groundtruth import StateTrajectory
 from hybridnav.stages.fuse.interface import FusionResult
 from hybridnav.stages.fuse.metrics import (
@@ -19,23 +16,6 @@ from hybridnav.stages.fuse.metrics import (
     to_evo,
     trajectory_metrics,
 )
-from scipy.spatial.transform import Rotation, Slerp
-
-
-def truth_pose(states: StateTrajectory) -> Callable[[np.ndarray], np.ndarray]:
-    """``T_W_B`` of the truth at times inside it, shape (N, 4, 4) (slerp and linear
-    interpolation, as evo's interpolation sync does), all times in one vectorised call."""
-    t = (states.t_ns - states.t_ns[0]) * 1e-9
-    slerp = Slerp(t, Rotation.from_quat(quat_wxyz_to_xyzw(states.q_W_B)))
-
-    def poses(t_ns: np.ndarray) -> np.ndarray:
-        s = np.clip((np.asarray(t_ns, dtype=np.int64) - states.t_ns[0]) * 1e-9, t[0], t[-1])
-        T = np.tile(np.eye(4), (s.size, 1, 1))
-        T[:, :3, :3] = slerp(s).as_matrix()
-        T[:, :3, 3] = np.column_stack([np.interp(s, t, states.p_W_B[:, i]) for i in range(3)])
-        return T
-
-    return poses
 
 
 def evaluate(result: FusionResult, states: StateTrajectory, shared_frame: bool) -> dict:
@@ -52,7 +32,7 @@ def evaluate(result: FusionResult, states: StateTrajectory, shared_frame: bool) 
     # The truth is interpolated at the keyframe times (slerp + linear, as evo's
     # interpolation sync does) rather than handed to evo whole: on a long session the full
     # IMU-rate truth would dominate the stage's memory.
-    gt = to_evo(kf, truth_pose(states)(kf), "truth")
+    gt = to_evo(kf, states.poses_at(kf), "truth")
     fused = to_evo(kf, result.poses[inside], "fused")
     imu_only = to_evo(kf, result.imu_only_poses[inside], "imu_only")
     gauge = None

@@ -24,7 +24,7 @@ from hybridnav.pipeline.stage import Stage, StageContext
 from hybridnav.stages.fuse.config import FuseConfig
 from hybridnav.stages.fuse.diagnostics import scan_time_offset
 from hybridnav.stages.fuse.estimator import fuse
-from hybridnav.stages.fuse.evaluate import evaluate, scan_match_residuals, truth_pose
+from hybridnav.stages.fuse.evaluate import evaluate, scan_match_residuals
 from hybridnav.stages.fuse.frontend import SensorFrontend, SensorRig
 from hybridnav.stages.fuse.interface import FusionInputs, FusionResult, TrajectorySinks
 from hybridnav.stages.fuse.metrics import gnss_metrics
@@ -124,7 +124,7 @@ def _inputs(ds: Dataset, config: FuseConfig) -> tuple[FusionInputs, StateTraject
     frame = config.init.world_frame
     gauge = None
     if truth is not None and len(truth) > 1 and frame in ("auto", "groundtruth"):
-        gauge = truth_pose(truth)
+        gauge = truth.poses_at
     return FusionInputs(imu, ds.imus[imu_name], ds.info.gravity, gnss, gauge), truth
 
 

@@ -81,10 +81,7 @@ def _aligned_to_truth(
     if t.size < 3:
         return None
     _, p_est = track.at(t)
-    rel = (truth.t_ns - truth.t_ns[0]).astype(float)
-    q = (t - truth.t_ns[0]).astype(float)
-    p_gt = np.column_stack([np.interp(q, rel, truth.p_W_B[:, k]) for k in range(3)])
-    R, shift, _ = umeyama_alignment(p_est.T, p_gt.T)
+    R, shift, _ = umeyama_alignment(p_est.T, truth.poses_at(t)[:, :3, 3].T)
     return points_W @ R.T + shift
 
 
