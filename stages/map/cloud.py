@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -68,10 +69,11 @@ def read_ply(path: Path) -> MapCloud:
     return MapCloud(pts, rgb.astype(np.uint8), colored)
 
 
-def distances_to_mesh(points: np.ndarray, mesh_path: Path) -> np.ndarray:
-    """Unsigned distance of every point to the surfaces of ``mesh_path`` (``world.ply``).
+def mesh_distance(mesh_path: Path) -> Callable[[np.ndarray], np.ndarray]:
+    """Unsigned distance of points to the surfaces of ``mesh_path`` (``world.ply``).
 
-    Uses open3d's ``RaycastingScene.compute_distance`` (exact closest-point distance).
+    Uses open3d's ``RaycastingScene.compute_distance`` (exact closest-point distance).  The
+    mesh is read and indexed once, however many point sets are measured against it.
     """
     mesh = o3d.t.io.read_triangle_mesh(str(mesh_path))
     if mesh.triangle.indices.shape[0] == 0:
@@ -80,5 +82,9 @@ def distances_to_mesh(points: np.ndarray, mesh_path: Path) -> np.ndarray:
     scene.add_triangles(
         mesh.vertex.positions.to(o3d.core.float32), mesh.triangle.indices.to(o3d.core.uint32)
     )
-    query = o3d.core.Tensor(np.ascontiguousarray(points, np.float32))
-    return scene.compute_distance(query).numpy().astype(float)
+
+    def distances(points: np.ndarray) -> np.ndarray:
+        query = o3d.core.Tensor(np.ascontiguousarray(points, np.float32))
+        return scene.compute_distance(query).numpy().astype(float)
+
+    return distances

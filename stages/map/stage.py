@@ -23,7 +23,7 @@ from hybridnav.datasets.groundtruth import StateTrajectory
 from hybridnav.pipeline.errors import ConfigError, DatasetError, StageError
 from hybridnav.pipeline.stage import StageContext
 from hybridnav.stages.map.accumulate import Accumulated, accumulate
-from hybridnav.stages.map.cloud import MapCloud, distances_to_mesh, remove_outliers, write_ply
+from hybridnav.stages.map.cloud import MapCloud, mesh_distance, remove_outliers, write_ply
 from hybridnav.stages.map.colorize import ColorStats, colorize
 from hybridnav.stages.map.config import MapConfig
 from hybridnav.stages.map.extrinsics import laser_mounts
@@ -116,16 +116,13 @@ def _metrics(
     gt = ds.ground_truth
     world = gt.world_ply if gt is not None else None
     if world is not None and len(cloud.points_W):
-        metrics["distance_to_world"] = _distance_metrics(
-            distances_to_mesh(cloud.points_W, world), sigma
-        )
+        distance = mesh_distance(world)
+        metrics["distance_to_world"] = _distance_metrics(distance(cloud.points_W), sigma)
         aligned = None
         if gt is not None and gt.states is not None and len(gt.states) > 1:
             aligned = _aligned_to_truth(cloud.points_W, track, gt.states)
         if aligned is not None:
-            metrics["distance_to_world_aligned"] = _distance_metrics(
-                distances_to_mesh(aligned, world), sigma
-            )
+            metrics["distance_to_world_aligned"] = _distance_metrics(distance(aligned), sigma)
     return metrics
 
 

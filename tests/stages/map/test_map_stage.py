@@ -16,7 +16,7 @@ from hybridnav.datasets.native_writer import GroundTruthWriter
 from hybridnav.datasets.simulate.raycast import cast
 from hybridnav.pipeline.stage import StageContext
 from hybridnav.stages.map import STAGE, MapConfig
-from hybridnav.stages.map.cloud import distances_to_mesh, read_ply
+from hybridnav.stages.map.cloud import mesh_distance, read_ply
 from hybridnav.stages.map.colorize import normalised_bounds, project, zbuffer
 from hybridnav.stages.map.colorize import visible as visible_mask
 from scipy.spatial.transform import Rotation
@@ -74,7 +74,7 @@ def test_map_lies_on_the_true_surfaces(color_scene: Scene, default_map: Path) ->
     metrics = json.loads((default_map / "map_metrics.json").read_text())
     cloud = read_ply(default_map / "map.ply")
     assert metrics["points"] == len(cloud.points_W) > 10_000
-    d = distances_to_mesh(cloud.points_W, color_scene.world_ply)
+    d = mesh_distance(color_scene.world_ply)(cloud.points_W)
     dist = metrics["distance_to_world"]
     assert dist["mean_m"] == pytest.approx(float(np.mean(d)), rel=1e-6)
     assert dist["p95_m"] == pytest.approx(float(np.percentile(d, 95)), rel=1e-6)
@@ -125,7 +125,7 @@ def test_deskewing_matters(color_scene: Scene, default_map: Path, tmp_path: Path
     def end_wall_mean(work: Path) -> float:
         points = read_ply(work / "map.ply").points_W
         on_wall = np.array(surface_names(points, color_scene.world_ply)) == "blue"
-        return float(np.mean(distances_to_mesh(points[on_wall], color_scene.world_ply)))
+        return float(np.mean(mesh_distance(color_scene.world_ply)(points[on_wall])))
 
     good, bad = end_wall_mean(default_map), end_wall_mean(tmp_path / "work")
     assert good <= 1.5 * RANGE_SIGMA
