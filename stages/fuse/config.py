@@ -32,6 +32,10 @@ class FactorSwitches(_Section):
     """Laser scan-to-scan ICP between consecutive keyframes as between-pose factors."""
     gnss: bool = True
     """GNSS position factors (GPSFactor), when the dataset has fixes."""
+    ground: bool = True
+    """The ground line a vertical laser sees under the body, on a plane landmark: height,
+    and tilt across the scan, which the horizontal laser cannot see (skipped with a note
+    when the dataset has no second laser whose scan plane contains the vertical)."""
 
 
 class ImuSettings(_Section):
@@ -196,6 +200,45 @@ class ScanMatchSettings(_Section):
     """Huber threshold of the robust scan-matching noise."""
 
 
+class GroundSettings(_Section):
+    """The ground seen by a vertical laser: a line fitted under the body, on a plane landmark.
+
+    A 2D laser whose scan plane contains the vertical sees the ground as a line below
+    the body.  Each keyframe's line is put on a plane landmark (``OrientedPlane3``)
+    shared by the keyframes of ``plane_length_m`` of travel, so that the body's height
+    above the ground and its tilt across the scan are measured against one surface
+    instead of drifting with the IMU's vertical channel.  A new plane takes over after
+    that distance (the keyframe at the switch observes both), so that slopes and
+    crossfalls are followed rather than flattened.
+    """
+
+    laser: str | None = None
+    """Which laser; ``None`` = the first laser other than the front end's with a ``T_BS``."""
+    cone_deg: float = Field(70.0, gt=0.0, lt=90.0)
+    """Only beams within this angle of straight down (by the predicted attitude) are
+    ground candidates: the road beside and under a car, not the walls.  Wide, because a
+    vertical laser mounted with its blind sector down (the simulated rig's) first sees
+    the ground 45° off the nadir; at 0.9 m height 70° reaches 2.5 m to either side."""
+    min_points: int = Field(20, ge=5)
+    """A line needs this many inliers."""
+    min_span_m: float = Field(0.5, gt=0.0)
+    """...spread over at least this length, or its tilt is not measured."""
+    inlier_sigmas: float = Field(3.0, gt=0.0)
+    """Inliers lie within this many range sigmas of the robustly fitted line."""
+    max_tilt_deg: float = Field(10.0, gt=0.0)
+    """A line tilted more than this from the horizontal is not ground (a ramp, a wall)."""
+    plane_length_m: float = Field(100.0, gt=0.0)
+    """Travel over which one plane landmark serves."""
+    slope_sigma_rad: float = Field(0.05, gt=0.0)
+    """Prior sigma of a plane's normal around the vertical (5 % grades are common)."""
+    min_sigma_m: float = Field(0.005, gt=0.0)
+    """Floor of the height sigma: the ground is not a mathematical plane over 40 m."""
+    min_sigma_rad: float = Field(0.002, gt=0.0)
+    """Floor of the tilt sigma."""
+    huber_k: float = Field(1.345, gt=0.0)
+    """Huber threshold (in sigmas) of the robust ground noise."""
+
+
 class SolverSettings(_Section):
     """Batch Levenberg–Marquardt and incremental iSAM2."""
 
@@ -250,6 +293,8 @@ class FuseConfig(_Section):
     """Image feature tracking."""
     scan_matching: ScanMatchSettings = ScanMatchSettings()
     """Laser scan matching."""
+    ground: GroundSettings = GroundSettings()
+    """Ground factors from a vertical laser."""
     solver: SolverSettings = SolverSettings()
     """Optimisation."""
     max_duration_s: float | None = Field(None, gt=0.0)

@@ -31,6 +31,7 @@ from hybridnav.datasets.sensors import CameraConfig, LaserConfig
 from hybridnav.pipeline.errors import DatasetError
 from hybridnav.stages.fuse.config import FuseConfig
 from hybridnav.stages.fuse.graph import FusionGraph
+from hybridnav.stages.fuse.ground import GroundPlanes, fit_ground_line
 from hybridnav.stages.fuse.laser import DeskewedScan, ScanCursor, deskew
 from hybridnav.stages.fuse.laserline import LaserLine, line_mask, project_scan
 from hybridnav.stages.fuse.motion import MotionModel
@@ -53,6 +54,9 @@ class SensorRig:
     laser: LaserConfig | None = None
     T_B_L: np.ndarray | None = None
     T_C_L: np.ndarray | None = None
+    ground_name: str | None = None
+    """The laser that sees the ground below the body (ground factors), if any."""
+    T_B_G: np.ndarray | None = None
     notes: list[str] = field(default_factory=list)
 
 
@@ -74,6 +78,13 @@ class SensorFrontend:
         if self.use_camera and rig.camera_name is not None:
             self.frames = _frames_until(dataset, rig.camera_name, config.max_duration_s)
         self.cursor = ScanCursor(dataset.scans(rig.laser_name)) if self.use_laser else None
+        self.ground: tuple[ScanCursor, float, GroundPlanes] | None = None
+        if f.ground and rig.ground_name is not None and rig.T_B_G is not None:
+            self.ground = (
+                ScanCursor(dataset.scans(rig.ground_name)),
+                dataset.lasers[rig.ground_name].range_sigma,
+                GroundPlanes(config.ground),
+            )
         self.tracker = FeatureTracker(rig.camera, config.frontend) if rig.camera else None
         self.visual = None
         if self.use_camera and rig.camera is not None:
@@ -145,7 +156,27 @@ class SensorFrontend:
             self.previous = _KeyframeScan(k, flat)
         if self.use_camera:
             self._camera(k, t_ns, scan, motion, pose_k, graph, solver)
+        if self.ground is not None:
+            self._ground(k, t_ns, motion, pose_k, graph)
         self.previous_pose = pose_k
+
+    def _ground(
+        self, k: int, t_ns: int, motion: MotionModel, pose_k: gtsam.Pose3, graph: FusionGraph
+    ) -> None:
+        assert self.ground is not None and self.rig.T_B_G is not None
+        cursor, sigma, planes = self.ground
+        raw = cursor.nearest(t_ns, round(self.config.hybrid.max_scan_image_offset_s * 1e9))
+        if raw is None:
+            graph.skip("ground", "no ground-laser scan near the keyframe time")
+            return
+        scan = deskew(raw, motion, self.rig.T_B_G, t_ns)
+        line = fit_ground_line(
+            scan.points_L, self.rig.T_B_G, pose_k.rotation().matrix(), sigma, self.config.ground
+        )
+        if isinstance(line, str):
+            graph.skip("ground", line)
+            return
+        planes.observe(k, t_ns, pose_k, line, graph)
 
     def _scan(self, k: int, t_ns: int, motion: MotionModel, graph: FusionGraph):
         if self.cursor is None or self.rig.T_B_L is None:

@@ -2,10 +2,10 @@
 
 Keys follow GTSAM's examples (``gtsam.symbol_shorthand``): ``X(k)`` the body
 pose ``T_W_B``, ``V(k)`` its velocity in W, ``B(k)`` the IMU bias, at keyframe
-k; ``L(j)`` a hybrid landmark in W.  Every factor is added through this class
-with its kind, so the counts in ``fuse_metrics.json`` are those of the graph
-actually solved, and a factor that could not be made is counted as skipped
-with its reason instead of disappearing.
+k; ``L(j)`` a hybrid landmark in W; ``G(j)`` a ground plane in W.  Every factor
+is added through this class with its kind, so the counts in ``fuse_metrics.json``
+are those of the graph actually solved, and a factor that could not be made is
+counted as skipped with its reason instead of disappearing.
 """
 
 from __future__ import annotations
@@ -17,7 +17,16 @@ import numpy as np
 from gtsam.symbol_shorthand import B, V, X
 from hybridnav.stages.fuse.initialise import InitialState
 
-FACTOR_KINDS = ("prior", "imu", "gnss", "hybrid", "bearing", "smart", "scan_matching")
+FACTOR_KINDS = (
+    "prior",
+    "imu",
+    "gnss",
+    "hybrid",
+    "bearing",
+    "smart",
+    "scan_matching",
+    "ground",
+)
 
 
 class FusionGraph:

@@ -19,7 +19,7 @@ from hybridnav.datasets.dataset import Dataset, ImuArrays
 from hybridnav.datasets.geometry import invert_T, quat_wxyz_to_R
 from hybridnav.datasets.groundtruth import StateTrajectory
 from hybridnav.datasets.simulate.gnss_fixes import read_gnss
-from hybridnav.pipeline.errors import FusionError
+from hybridnav.pipeline.errors import ConfigError, FusionError
 from hybridnav.pipeline.stage import Stage, StageContext
 from hybridnav.stages.fuse.config import FuseConfig
 from hybridnav.stages.fuse.diagnostics import scan_time_offset
@@ -44,12 +44,13 @@ OUTPUTS = (
 )
 
 
-def sensor_rig(ds: Dataset, calibration: Path | None) -> SensorRig:
+def sensor_rig(ds: Dataset, calibration: Path | None, ground: str | None = None) -> SensorRig:
     """The camera and laser the front end uses, with ``T_B_L`` and ``T_C_L`` and notes.
 
     The pair is the one the calibration file names (``camera``/``laser`` keys, cam0 and
     scan0 without them) when the dataset has it, else the first camera and laser: the
-    map and the recording place the laser by the same rule.
+    map and the recording place the laser by the same rule.  The ground laser is
+    ``ground`` if named, else the first other laser with a ``T_BS``.
     """
     notes: list[str] = []
     calib = read_calibration(calibration) if calibration is not None else None
@@ -78,7 +79,35 @@ def sensor_rig(ds: Dataset, calibration: Path | None) -> SensorRig:
         notes.append("no camera: hybrid and bearing factors unavailable")
     if laser is None:
         notes.append("no laser: hybrid and scan-matching factors unavailable")
-    return SensorRig(cam_name, camera, laser_name, laser, T_B_L, T_C_L, notes)
+    ground_name, T_B_G = _ground_laser(ds, ground, laser_name, T_B_L, notes)
+    return SensorRig(cam_name, camera, laser_name, laser, T_B_L, T_C_L, ground_name, T_B_G, notes)
+
+
+def _ground_laser(
+    ds: Dataset,
+    name: str | None,
+    front_end: str | None,
+    T_B_L: np.ndarray | None,
+    notes: list[str],
+) -> tuple[str | None, np.ndarray | None]:
+    """The laser that looks at the ground, and its placement (the front end's own if it is
+    the same laser: calibrated)."""
+    if name is None:
+        others = (n for n, s in ds.lasers.items() if n != front_end and s.T_BS is not None)
+        name = next(others, None)
+        if name is None:
+            notes.append("no second laser with a T_BS: ground factors unavailable")
+            return None, None
+    elif name not in ds.lasers:
+        has = ", ".join(ds.lasers)
+        problem = f"no laser {name} in {ds.root} (has {has})"
+        raise ConfigError("config", problem, "fuse.ground.laser")
+    T = T_B_L if name == front_end else ds.lasers[name].T_BS
+    if T is None:
+        notes.append(f"{name} has no T_BS: ground factors unavailable")
+        return None, None
+    notes.append(f"ground seen by {name}")
+    return name, np.asarray(T)
 
 
 READ_MARGIN_S = 5.0
@@ -200,7 +229,7 @@ def run(ctx: StageContext) -> None:
     assert isinstance(config, FuseConfig)
     ds = ctx.dataset
     inputs, truth = _inputs(ds, config)
-    rig = sensor_rig(ds, ctx.calibration)
+    rig = sensor_rig(ds, ctx.calibration, config.ground.laser)
     frontend = SensorFrontend(ds, rig, config)
     out = ctx.work_dir
     with (
