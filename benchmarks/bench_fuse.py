@@ -1,7 +1,7 @@
 """Fuse stage: accuracy against truth, what each factor type contributes, speed and growth.
 
 Usage: ``.venv/bin/python -m benchmarks.bench_fuse [--sessions DIR] [--quick]
-[--only accuracy,ablation,growth,kitti,backpack]``
+[--only accuracy,ablation,growth,kitti,backpack,ground]``
 
 * accuracy: simulated 5-minute sessions (``--scene urban`` seed 9001 and
   ``--scene corridor`` seed 9002, default IMU grade and camera, GNSS off) fused with the
@@ -18,6 +18,9 @@ Usage: ``.venv/bin/python -m benchmarks.bench_fuse [--sessions DIR] [--quick]
   (goal ≤ 0.8 m), then a 30 s GPS outage from 200 s and its drift.
 * backpack: the real cartographer bag (IMU + horizontal laser): scan-matching
   residuals.
+* ground: the ground factor off and on, on 60 s sessions simulated with the demo's
+  options (vertical laser; urban seeds 1 = the demo's and 7, corridor seed 8): ATE,
+  final error, height RMS and the map stage's mean distance to ``world.ply``.
 
 Sessions are simulated once into ``--sessions`` (default
 ``/tmp/hybridnav_bench_fuse``) and reused.  Every fuse run is its own child
@@ -38,10 +41,14 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 SEEDS = {"urban": 9001, "corridor": 9002}
 GROWTH_SEED = 9003
 GROWTH_MINUTES = (1, 2, 4, 8, 16)
 ABLATION = ("imu", "hybrid", "bearing", "scan_matching")
+GROUND_SESSIONS = (("urban", 1), ("urban", 7), ("corridor", 8))
+"""The demo's session (urban seed 1) and two more simulated with the demo's options."""
 REAL = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "real"
 
 
@@ -68,6 +75,47 @@ def _session(
     return path
 
 
+def _demo_like_session(root: Path, scene: str, seed: int) -> Path:
+    """A 60 s session with the demo's simulation options (both lasers), made on first use."""
+    from hybridnav.datasets.simulate.navigation import simulate_navigation
+    from hybridnav.datasets.simulate.navigation_options import navigation_config
+    from hybridnav.pipeline.cli_demo import NAVIGATION_SIM
+
+    path = root / f"demo_like_{scene}_seed{seed}"
+    if not path.is_dir():
+        print(f"simulating {path.name} (once; reused afterwards) ...", flush=True)
+        simulate_navigation(
+            navigation_config(**{**NAVIGATION_SIM, "scene": scene, "seed": seed}), path
+        )
+    return path
+
+
+def _map_figures(ctx, out: Path) -> dict:
+    """Run the map stage (uncoloured) on the fuse output; the height RMS of the keyframes."""
+    from hybridnav.pipeline.stage import StageContext
+    from hybridnav.stages.map import STAGE as MAP
+    from hybridnav.stages.map.config import MapConfig
+
+    MAP.run(
+        StageContext(
+            dataset=ctx.dataset,
+            out_dir=out,
+            work_dir=out,
+            config=MapConfig(color=False),
+            calibration=ctx.calibration,
+        )
+    )
+    m = json.loads((out / "map_metrics.json").read_text())
+    est = np.loadtxt(out / "trajectory_fused.tum")
+    t_ns = np.round(est[:, 0] * 1e9).astype(np.int64)
+    dz = est[:, 3] - ctx.dataset.ground_truth.states.poses_at(t_ns)[:, 2, 3]
+    return {
+        "map_mean_m": m["distance_to_world"]["mean_m"],
+        "map_aligned_mean_m": m["distance_to_world_aligned"]["mean_m"],
+        "height_rms_m": float(np.sqrt(np.mean(dz**2))),
+    }
+
+
 def _child(options: dict) -> None:
     """Fuse one dataset and print cost and metrics as JSON (last line of stdout)."""
     from hybridnav.datasets.native import open_native
@@ -88,13 +136,24 @@ def _child(options: dict) -> None:
         STAGE.run(ctx)
         wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
         metrics = json.loads((out / "fuse_metrics.json").read_text())
+        if options.get("map"):
+            metrics["map"] = _map_figures(ctx, out)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     print(json.dumps({"wall_s": wall, "cpu_s": cpu, "peak_rss_mb": peak, "metrics": metrics}))
 
 
-def _fuse(dataset: Path, config: dict | None = None, calibration: bool = True) -> dict:
+def _fuse(
+    dataset: Path, config: dict | None = None, calibration: bool = True, with_map: bool = False
+) -> dict:
     load = os.getloadavg()[0]
-    args = json.dumps({"dataset": str(dataset), "config": config or {}, "calibration": calibration})
+    args = json.dumps(
+        {
+            "dataset": str(dataset),
+            "config": config or {},
+            "calibration": calibration,
+            "map": with_map,
+        }
+    )
     proc = subprocess.run(
         [sys.executable, "-m", "benchmarks.bench_fuse", "--child", args],
         capture_output=True,
@@ -217,12 +276,33 @@ def backpack() -> None:
         )
 
 
+def ground(root: Path) -> None:
+    """Ground factors on and off on 60 s sessions with a vertical laser (true T_CL)."""
+    print("\n-- ground factors: 60 s sessions with the demo's options, without -> with --")
+    for scene, seed in GROUND_SESSIONS:
+        path = _demo_like_session(root, scene, seed)
+        rows = [_fuse(path, {"factors": {"ground": g}}, with_map=True) for g in (False, True)]
+        ev = [r["metrics"]["evaluation"]["fused"] for r in rows]
+        mp = [r["metrics"]["map"] for r in rows]
+        print(
+            f"{scene} seed {seed:<4d} ATE {100 * ev[0]['ate_se3']['rmse']:5.2f} -> "
+            f"{100 * ev[1]['ate_se3']['rmse']:5.2f} cm  final {ev[0]['final_error_m']:.3f} -> "
+            f"{ev[1]['final_error_m']:.3f} m  height RMS {mp[0]['height_rms_m']:.3f} -> "
+            f"{mp[1]['height_rms_m']:.3f} m  map {1000 * mp[0]['map_mean_m']:5.1f} -> "
+            f"{1000 * mp[1]['map_mean_m']:5.1f} mm (aligned "
+            f"{1000 * mp[0]['map_aligned_mean_m']:.1f} -> "
+            f"{1000 * mp[1]['map_aligned_mean_m']:.1f})  ground factors "
+            f"{rows[1]['metrics']['factors']['ground']}",
+            flush=True,
+        )
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--child", help=argparse.SUPPRESS)
     parser.add_argument("--sessions", type=Path, default=Path("/tmp/hybridnav_bench_fuse"))
     parser.add_argument("--quick", action="store_true", help="30 s sessions (smoke test)")
-    parser.add_argument("--only", default="accuracy,ablation,growth,kitti,backpack")
+    parser.add_argument("--only", default="accuracy,ablation,growth,kitti,backpack,ground")
     args = parser.parse_args()
     if args.child:
         _child(json.loads(args.child))
@@ -244,6 +324,8 @@ def main() -> int:
         ablation(args.sessions, duration)
     if "growth" in parts:
         growth(args.sessions, args.quick)
+    if "ground" in parts:
+        ground(args.sessions)
     return 0
 
 
