@@ -144,6 +144,10 @@ def test_demo_map_accuracy(demo_run: DemoRun, tmp_path: Path) -> None:
     unaligned = nav["trajectory"]["fused"]["ate_unaligned_m"]["rmse"]
     assert fused <= unaligned + 1.5 * sigma
     assert nav["map"]["colored_fraction"] > 0.3
+    # The vertical laser's ground factors hold the height: without them the demo map was
+    # 161 mm (16 σ) from the surfaces, with them 40 mm (README, Fusion); 8 σ guards that.
+    assert nav["fusion"]["factors"]["ground"] > 100
+    assert fused <= 8 * sigma
 
 
 def test_report_rebuild(demo_run: DemoRun) -> None:
