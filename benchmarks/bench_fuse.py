@@ -52,42 +52,42 @@ GROUND_SESSIONS = (("urban", 1), ("urban", 7), ("corridor", 8))
 REAL = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "real"
 
 
-def _session(
-    root: Path, scene: str, duration_s: float, seed: int, scale: float | None = None
-) -> Path:
-    """A simulated session, generated on first use (``scale`` None: the default camera)."""
+def _simulated(path: Path, **options: object) -> Path:
+    """The navigation session ``options`` describe, simulated into ``path`` on first use."""
     from hybridnav.datasets.simulate.navigation import simulate_navigation
-    from hybridnav.datasets.simulate.navigation_options import (
-        NavigationSimConfig,
-        navigation_config,
-    )
+    from hybridnav.datasets.simulate.navigation_options import navigation_config
 
-    if scale is None:
-        scale = NavigationSimConfig.model_fields["image_scale"].default
-
-    path = root / f"{scene}_{duration_s:g}s_seed{seed}_scale{scale:g}"
     if not path.is_dir():
         print(f"simulating {path.name} (once; reused afterwards) ...", flush=True)
         t0 = time.perf_counter()
-        config = navigation_config(scene=scene, duration_s=duration_s, seed=seed, image_scale=scale)
-        simulate_navigation(config, path)
+        simulate_navigation(navigation_config(**options), path)
         print(f"  {time.perf_counter() - t0:.0f} s", flush=True)
     return path
 
 
+def _session(
+    root: Path, scene: str, duration_s: float, seed: int, scale: float | None = None
+) -> Path:
+    """A simulated session, generated on first use (``scale`` None: the default camera)."""
+    from hybridnav.datasets.simulate.navigation_options import NavigationSimConfig
+
+    if scale is None:
+        scale = NavigationSimConfig.model_fields["image_scale"].default
+    return _simulated(
+        root / f"{scene}_{duration_s:g}s_seed{seed}_scale{scale:g}",
+        scene=scene,
+        duration_s=duration_s,
+        seed=seed,
+        image_scale=scale,
+    )
+
+
 def _demo_like_session(root: Path, scene: str, seed: int) -> Path:
     """A 60 s session with the demo's simulation options (both lasers), made on first use."""
-    from hybridnav.datasets.simulate.navigation import simulate_navigation
-    from hybridnav.datasets.simulate.navigation_options import navigation_config
     from hybridnav.pipeline.cli_demo import NAVIGATION_SIM
 
-    path = root / f"demo_like_{scene}_seed{seed}"
-    if not path.is_dir():
-        print(f"simulating {path.name} (once; reused afterwards) ...", flush=True)
-        simulate_navigation(
-            navigation_config(**{**NAVIGATION_SIM, "scene": scene, "seed": seed}), path
-        )
-    return path
+    options = {**NAVIGATION_SIM, "scene": scene, "seed": seed}
+    return _simulated(root / f"demo_like_{scene}_seed{seed}", **options)
 
 
 def _map_figures(ctx, out: Path) -> dict:

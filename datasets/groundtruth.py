@@ -78,11 +78,13 @@ class StateTrajectory:
         T[:, :3, 3] = np.column_stack([np.interp(s, t, self.p_W_B[:, i]) for i in range(3)])
         return T
 
-    def poses(self) -> np.ndarray:
-        """``T_W_B`` of every state, shape (N, 4, 4)."""
-        T = np.tile(np.eye(4), (len(self), 1, 1))
-        T[:, :3, :3] = quat_wxyz_to_R(self.q_W_B)
-        T[:, :3, 3] = self.p_W_B
+    def poses(self, rows: slice = slice(None)) -> np.ndarray:
+        """``T_W_B`` of the states ``rows`` (all by default), shape (N, 4, 4); a slice lets a
+        long truth be converted chunk by chunk."""
+        q, p = self.q_W_B[rows], self.p_W_B[rows]
+        T = np.tile(np.eye(4), (len(p), 1, 1))
+        T[:, :3, :3] = quat_wxyz_to_R(q)
+        T[:, :3, 3] = p
         return T
 
 

@@ -35,7 +35,8 @@ class FactorSwitches(_Section):
     ground: bool = True
     """The ground line a vertical laser sees under the body, on a plane landmark: height,
     and tilt across the scan, which the horizontal laser cannot see (skipped with a note
-    when the dataset has no second laser whose scan plane contains the vertical)."""
+    when the dataset has no second laser with a ``T_BS``, and per keyframe, counted, when
+    too few of its beams point at the ground)."""
 
 
 class ImuSettings(_Section):
@@ -232,7 +233,8 @@ class GroundSettings(_Section):
     slope_sigma_rad: float = Field(0.05, gt=0.0)
     """Prior sigma of a plane's normal around the vertical (5 % grades are common)."""
     min_sigma_m: float = Field(0.005, gt=0.0)
-    """Floor of the height sigma: the ground is not a mathematical plane over 40 m."""
+    """Floor of the height sigma: the ground is not a mathematical plane over a plane's
+    ``plane_length_m``."""
     min_sigma_rad: float = Field(0.002, gt=0.0)
     """Floor of the tilt sigma."""
     huber_k: float = Field(1.345, gt=0.0)

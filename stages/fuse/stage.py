@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 from hybridnav.datasets.calibration_file import read_calibration
 from hybridnav.datasets.dataset import Dataset, ImuArrays
-from hybridnav.datasets.geometry import invert_T, quat_wxyz_to_R
+from hybridnav.datasets.geometry import invert_T
 from hybridnav.datasets.groundtruth import StateTrajectory
 from hybridnav.datasets.simulate.gnss_fixes import read_gnss
 from hybridnav.pipeline.errors import ConfigError, FusionError
@@ -249,10 +249,7 @@ def run(ctx: StageContext) -> None:
         with TumWriter(out / "trajectory_gt.tum") as gt:
             for i in range(0, len(truth), GT_CHUNK * step):
                 rows = slice(i, i + GT_CHUNK * step, step)
-                T = np.tile(np.eye(4), (len(truth.t_ns[rows]), 1, 1))
-                T[:, :3, :3] = quat_wxyz_to_R(truth.q_W_B[rows])
-                T[:, :3, 3] = truth.p_W_B[rows]
-                gt.write(truth.t_ns[rows], T)
+                gt.write(truth.t_ns[rows], truth.poses(rows))
     metrics = _metrics(ds, config, inputs, result, frontend, truth)
     write_json(out / "fuse_metrics.json", metrics)
     ctx.notes.extend(metrics["notes"])
