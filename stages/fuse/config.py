@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, PositiveFloat, model_validator
 
 
 class _Section(BaseModel):
@@ -181,8 +181,12 @@ class FrontendSettings(_Section):
 class ScanMatchSettings(_Section):
     """Scan-to-scan ICP between keyframes (open3d, point-to-plane on 2D scans lifted to 3D)."""
 
-    max_correspondence_m: float = Field(0.5, gt=0.0)
-    """ICP correspondence distance."""
+    max_correspondence_m: tuple[PositiveFloat, ...] = Field((0.2, 0.5), min_length=1)
+    """ICP correspondence distances, tried in turn from the predicted motion until a match
+    is accepted.  Fine first: the IMU predicts 0.5 s of motion to about a centimetre, and
+    a wide gate pairs points across edges and lets ICP slide along a street onto an alias
+    (demo session: along-street error 60 mm RMS per match at 0.5 m, up to 0.5 m from a
+    4 mm prediction; 18 mm at 0.2 m).  The wide gate is the fallback for a poor prediction."""
     max_iterations: int = Field(30, ge=1)
     """ICP iterations."""
     min_fitness: float = Field(0.5, gt=0.0, le=1.0)

@@ -102,6 +102,30 @@ def planar_scan(points_L: np.ndarray) -> PlanarScan:
     return PlanarScan(flat[ok], normals[ok], int(flat.shape[0]))
 
 
+def _icp(
+    source: o3d.geometry.PointCloud,
+    target: o3d.geometry.PointCloud,
+    distance: float,
+    init: np.ndarray,
+    iterations: int,
+) -> o3d.pipelines.registration.RegistrationResult:
+    """Point-to-plane ICP on one thread: open3d's parallel sums change in the last bits from
+    run to run, and the stage promises byte-identical outputs."""
+    threads = o3d.utility.get_max_threads()
+    o3d.utility.set_max_threads(1)
+    try:
+        return o3d.pipelines.registration.registration_icp(
+            source,
+            target,
+            distance,
+            init,
+            o3d.pipelines.registration.TransformationEstimationPointToPlane(),
+            o3d.pipelines.registration.ICPConvergenceCriteria(max_iteration=iterations),
+        )
+    finally:
+        o3d.utility.set_max_threads(threads)
+
+
 def match_scans(
     target: PlanarScan, source: PlanarScan, init: np.ndarray, settings: ScanMatchSettings
 ) -> ScanMatch | str:
@@ -111,25 +135,12 @@ def match_scans(
     if min(target.points.shape[0], source.points.shape[0]) < settings.min_points:
         return "too few surfaces with a normal"
     init = planar(init)
-    tgt = _cloud(target.points, target.normals)
-    # One thread: open3d's parallel sums change in the last bits from run to run, and the
-    # stage promises byte-identical outputs.
-    threads = o3d.utility.get_max_threads()
-    o3d.utility.set_max_threads(1)
-    try:
-        result = o3d.pipelines.registration.registration_icp(
-            _cloud(source.points),
-            tgt,
-            settings.max_correspondence_m,
-            init,
-            o3d.pipelines.registration.TransformationEstimationPointToPlane(),
-            o3d.pipelines.registration.ICPConvergenceCriteria(
-                max_iteration=settings.max_iterations
-            ),
-        )
-    finally:
-        o3d.utility.set_max_threads(threads)
-    if result.fitness < settings.min_fitness:
+    source_cloud, target_cloud = _cloud(source.points), _cloud(target.points, target.normals)
+    for distance in settings.max_correspondence_m:
+        result = _icp(source_cloud, target_cloud, distance, init, settings.max_iterations)
+        if result.fitness >= settings.min_fitness:
+            break
+    else:
         return f"ICP fitness {result.fitness:.2f} below {settings.min_fitness:g}"
     corr = np.asarray(result.correspondence_set)
     T = np.asarray(result.transformation)
