@@ -19,6 +19,7 @@ from hybridnav.datasets.geometry import transform_points
 from hybridnav.datasets.records import LaserScan
 from hybridnav.pipeline.stage import Progress
 from hybridnav.stages.map.poses import PoseTrack
+from hybridnav.stages.map.shadows import veiling_mask
 
 
 @dataclass
@@ -27,7 +28,9 @@ class LaserStats:
 
     scans: int = 0
     returns: int = 0
-    """Beams with a valid return (after the minimum range)."""
+    """Beams with a valid return (after the minimum range and the veiling filter)."""
+    veiling: int = 0
+    """Returns dropped as veiling points (mixed returns across a depth edge)."""
     outside_trajectory: int = 0
     """Returns whose time lies outside the trajectory (dropped, never extrapolated)."""
 
@@ -56,6 +59,25 @@ def voxel_average(
     return down.point.positions.numpy(), down.point.time.numpy().ravel().astype(float)
 
 
+@dataclass(frozen=True)
+class BeamFilter:
+    """Which returns of a scan go into the map."""
+
+    min_range_m: float = 0.0
+    """Returns closer than this are dropped (the platform itself)."""
+    veil_min_angle_rad: float = 0.0
+    """Veiling threshold of ``shadows.veiling_mask``; 0 keeps every return."""
+    veil_neighbors: int = 1
+
+    def veiling(self, scan: LaserScan) -> np.ndarray:
+        """Mask of the beams the veiling test drops."""
+        if self.veil_min_angle_rad <= 0.0:
+            return np.zeros(scan.ranges.shape[0], dtype=bool)
+        return veiling_mask(
+            scan.ranges, scan.angle_increment, self.veil_min_angle_rad, self.veil_neighbors
+        )
+
+
 class _Block:
     """Beams collected until the next voxel pass."""
 
@@ -76,9 +98,8 @@ class _Block:
         return p, t
 
 
-def _beams_B(scan: LaserScan, T_B_L: np.ndarray, min_range: float) -> tuple[np.ndarray, np.ndarray]:
-    """Valid beam end points in the body frame and their measurement times."""
-    keep = scan.valid & (scan.ranges >= min_range)
+def _beams_B(scan: LaserScan, T_B_L: np.ndarray, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The ``keep`` beams' end points in the body frame and their measurement times."""
     p_L = scan.points_L(with_invalid=True)[keep]
     return transform_points(T_B_L, p_L), scan.beam_times_ns[keep]
 
@@ -89,7 +110,7 @@ def accumulate(
     track: PoseTrack,
     voxel_size: float,
     chunk_scans: int,
-    min_range: float,
+    beams: BeamFilter,
     progress: Callable[[int, str], Progress],
 ) -> Accumulated:
     """Place every valid beam of the lasers ``mounts`` (name -> ``T_B_L``) in the world.
@@ -100,7 +121,7 @@ def accumulate(
         track: ``T_W_B`` over time (interpolated at every beam time).
         voxel_size: voxel edge of the intermediate averaging, metres.
         chunk_scans: scans per intermediate voxel pass.
-        min_range: returns closer than this are dropped.
+        beams: which returns are used.
         progress: progress factory (one step per scan).
     """
     t0_ns = track.span_ns[0]
@@ -126,7 +147,10 @@ def accumulate(
             continue
         st = stats[scan.sensor]
         st.scans += 1
-        p_B, t_ns = _beams_B(scan, mounts[scan.sensor], min_range)
+        veil = beams.veiling(scan)
+        keep = scan.valid & (scan.ranges >= beams.min_range_m) & ~veil
+        st.veiling += int(np.count_nonzero(veil))
+        p_B, t_ns = _beams_B(scan, mounts[scan.sensor], keep)
         inside = track.covers(t_ns)
         st.returns += len(t_ns)
         st.outside_trajectory += int(np.count_nonzero(~inside))

@@ -29,6 +29,13 @@ class MapConfig(BaseModel):
     this many standard deviations."""
     min_range_m: float = Field(0.0, ge=0.0)
     """Returns closer than this are dropped (the platform itself), on top of ``range_min``."""
+    veil_min_angle_deg: float = Field(10.0, ge=0.0, lt=90.0)
+    """Returns whose segment to a neighbouring beam's point lies within this angle of the
+    beam are dropped as veiling points (mixed returns across a depth edge, and surfaces
+    grazed below it): ROS ``laser_filters``' ``ScanShadowsFilter`` test and its usual
+    10°.  0 keeps every return."""
+    veil_neighbors: int = Field(1, ge=1)
+    """Beams on each side the veiling test compares with."""
     color: bool = True
     """Colour points from the camera; without a camera every point stays uncoloured."""
     camera: str = "cam0"

@@ -22,7 +22,7 @@ from hybridnav.datasets.calibration_file import read_calibration
 from hybridnav.datasets.groundtruth import StateTrajectory
 from hybridnav.pipeline.errors import ConfigError, DatasetError, StageError
 from hybridnav.pipeline.stage import StageContext
-from hybridnav.stages.map.accumulate import Accumulated, accumulate
+from hybridnav.stages.map.accumulate import Accumulated, BeamFilter, accumulate
 from hybridnav.stages.map.cloud import MapCloud, mesh_distance, remove_outliers, write_ply
 from hybridnav.stages.map.colorize import ColorStats, colorize
 from hybridnav.stages.map.config import MapConfig
@@ -140,7 +140,9 @@ def run(ctx: StageContext) -> None:
         track,
         config.voxel_size_m,
         config.chunk_scans,
-        config.min_range_m,
+        BeamFilter(
+            config.min_range_m, np.radians(config.veil_min_angle_deg), config.veil_neighbors
+        ),
         ctx.progress,
     )
     for name, st in acc.stats.items():
