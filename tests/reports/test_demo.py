@@ -145,9 +145,11 @@ def test_demo_map_accuracy(demo_run: DemoRun, tmp_path: Path) -> None:
     assert fused <= unaligned + 1.5 * sigma
     assert nav["map"]["colored_fraction"] > 0.3
     # The vertical laser's ground factors hold the height: without them the demo map was
-    # 161 mm (16 σ) from the surfaces, with them 40 mm (README, Fusion); 8 σ guards that.
+    # 161 mm (16 σ) from the surfaces, with them 40-51 mm (README, Fusion); 8 σ guards that.
+    # Aligned to the truth (the drift taken out) it is 18.6 mm; 3 σ guards the map's shape.
     assert nav["fusion"]["factors"]["ground"] > 100
     assert fused <= 8 * sigma
+    assert nav["map"]["distance_to_world_aligned"]["mean_m"] <= 3 * sigma
 
 
 def test_report_rebuild(demo_run: DemoRun) -> None:
