@@ -1,18 +1,19 @@
 """The real cartographer backpack bag: the vertical laser accumulated into a 3D cloud.
 
-The fuse stage runs on ``b0-short.bag`` with IMU + horizontal laser (the bag has
-no camera), then the map stage accumulates only the vertical laser
+The fuse stage runs on ``b0-short.bag`` with IMU + horizontal laser, and ground factors
+from the vertical laser (the bag has no camera), then the map stage accumulates only the
+vertical laser
 (``vertical_laser_2d`` = scan1, placed by ``backpack_2d.urdf``) along that
 trajectory.  A person walks through a hall of the Deutsches Museum for 10 s, so
 the vertical scans sweep the walls, the ceiling and the floor beside the path.
 
-Measured here (2 cores, rerun with the same code): vertical extent (1st–99th
-percentile of z) 7.5 m, the largest plane a vertical wall or the ceiling with
-44–47 % of the points within ±10 cm of it lying within ±3 cm.  The fused
-trajectory drifts down by about 0.3 m/s (fuse_metrics: moving start, no vertical
-constraint from a 2D laser) and starts with a few degrees of roll, which smears
-the cloud vertically and tilts it; the thresholds below are those a correct
-accumulation meets despite that, and that a broken one fails.
+Measured here (2026-12-15): vertical extent (1st–99th percentile of z) 6.4 m, the
+largest plane a vertical wall with 66 % of the points within ±10 cm of it lying within
+±3 cm; the fused height 0.19 m lower after 9.5 s.  With the ground factor switched off
+(the horizontal laser sees no height) the trajectory sinks 1.17 m and the wall's share
+is 53 %; before the ground factor existed, 44–47 %.  The fused trajectory starts moving
+with a few degrees of roll, which tilts the cloud; the thresholds below are those a
+correct accumulation meets despite that, and that a broken one fails.
 """
 
 from __future__ import annotations
@@ -46,12 +47,16 @@ MIN_CRISP_FRACTION = 0.38
 """Of the points within ±10 cm of the largest plane, the share within ±3 cm.  Points
 spread evenly over the ±10 cm band (a plane smeared by a wrong placement: the vertical
 laser mounted as the horizontal one, scans not de-skewed) give 0.30; a crisp wall with
-1.5 cm noise gives 0.95.  The bag's fused attitude errors leave 0.44–0.47 (module doc)."""
+1.5 cm noise gives 0.95.  The bag's fused trajectory leaves 0.66, and 0.53 without the
+ground factor (module doc)."""
 MIN_EXTENT_M = 3.0
 """The hall's floor and ceiling are both in view: more than a storey between them."""
 MAX_EXTENT_M = 10.0
-"""Even with the fused trajectory's vertical drift (2.5 m in 8.5 s) the cloud stays within
-a hall's height; a laser placed upside down or a runaway trajectory goes far beyond."""
+"""Even with a vertical drift (1.2 m in 9.5 s without the ground factor) the cloud stays
+within a hall's height; a laser placed upside down or a runaway trajectory goes far beyond."""
+MAX_HEIGHT_DRIFT_M = 0.5
+"""The fused height after the walk (flat floor): 0.19 m off with the ground factor, 1.17 m
+without it."""
 
 
 def planes(points: np.ndarray, count: int) -> list[tuple[np.ndarray, float, np.ndarray]]:
@@ -70,8 +75,8 @@ def planes(points: np.ndarray, count: int) -> list[tuple[np.ndarray, float, np.n
 
 
 @pytest.fixture(scope="module")
-def mapped(tmp_path_factory: pytest.TempPathFactory) -> tuple[np.ndarray, np.ndarray]:
-    """The vertical laser's cloud and the heights of the fused trajectory."""
+def mapped(tmp_path_factory: pytest.TempPathFactory) -> tuple[np.ndarray, np.ndarray, dict]:
+    """The vertical laser's cloud, the heights of the fused trajectory, fuse_metrics."""
     bag = BACKPACK / "b0-short.bag"
     if not bag.is_file():
         pytest.skip(f"real recordings not found at {BACKPACK.resolve()}")
@@ -92,18 +97,19 @@ def mapped(tmp_path_factory: pytest.TempPathFactory) -> tuple[np.ndarray, np.nda
     assert metrics["lasers"]["scan1"]["scans"] == 385
     assert metrics["colored_points"] == 0
     z = np.loadtxt(out / "trajectory_fused_dense.tum", comments="#")[:, 3]
-    return read_ply(work / "map.ply").points_W, z
+    fused = json.loads((out / "fuse_metrics.json").read_text())
+    return read_ply(work / "map.ply").points_W, z, fused
 
 
 @pytest.fixture(scope="module")
-def vertical_cloud(mapped: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+def vertical_cloud(mapped: tuple[np.ndarray, np.ndarray, dict]) -> np.ndarray:
     return mapped[0]
 
 
-def test_the_cloud_spans_floor_to_ceiling(mapped: tuple[np.ndarray, np.ndarray]) -> None:
+def test_the_cloud_spans_floor_to_ceiling(mapped: tuple[np.ndarray, np.ndarray, dict]) -> None:
     """Tall, and reaching well above and below the walker (a horizontal 2D laser's cloud,
     smeared by the same vertical drift, spans 3.3 m but stays within 0.6 m of its path)."""
-    points, z_path = mapped
+    points, z_path, _ = mapped
     lo, hi = np.percentile(points[:, 2], [1, 99])
     assert MIN_EXTENT_M < hi - lo < MAX_EXTENT_M
     assert hi > z_path.max() + 2.0
@@ -132,3 +138,12 @@ def test_walls_and_a_ceiling_among_the_largest_planes(vertical_cloud: np.ndarray
         if abs(n[2]) > np.cos(np.radians(10)) and np.median(vertical_cloud[m, 2]) > 2.0
     ]
     assert len(walls) >= 1 and len(ceilings) >= 1
+
+
+def test_ground_factors_hold_the_height(mapped: tuple[np.ndarray, np.ndarray, dict]) -> None:
+    """The vertical laser's floor line keeps the walker at one height on the museum's flat
+    floor, which the horizontal laser and the IMU alone do not (module doc)."""
+    _, z_path, fused = mapped
+    assert fused["factors"]["ground"] >= 15
+    assert abs(z_path[-1] - z_path[0]) < MAX_HEIGHT_DRIFT_M
+    assert np.ptp(z_path) < MAX_HEIGHT_DRIFT_M
