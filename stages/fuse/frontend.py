@@ -165,11 +165,10 @@ class SensorFrontend:
     ) -> None:
         assert self.ground is not None and self.rig.T_B_G is not None
         cursor, sigma, planes = self.ground
-        raw = cursor.nearest(t_ns, round(self.config.hybrid.max_scan_image_offset_s * 1e9))
-        if raw is None:
+        scan = self._nearest_deskewed(cursor, self.rig.T_B_G, t_ns, motion)
+        if scan is None:
             graph.skip("ground", "no ground-laser scan near the keyframe time")
             return
-        scan = deskew(raw, motion, self.rig.T_B_G, t_ns)
         line = fit_ground_line(
             scan.points_L, self.rig.T_B_G, pose_k.rotation().matrix(), sigma, self.config.ground
         )
@@ -181,15 +180,21 @@ class SensorFrontend:
     def _scan(self, k: int, t_ns: int, motion: MotionModel, graph: FusionGraph):
         if self.cursor is None or self.rig.T_B_L is None:
             return None
-        tolerance = round(self.config.hybrid.max_scan_image_offset_s * 1e9)
-        raw = self.cursor.nearest(t_ns, tolerance)
-        if raw is None:
+        scan = self._nearest_deskewed(self.cursor, self.rig.T_B_L, t_ns, motion)
+        if scan is None:
             self.counts["keyframes_without_scan"] += 1
             graph.skip("scan_matching", "no scan near the keyframe time")
             if self.use_camera:
                 graph.skip("hybrid", "no scan near the image time (laser dropout or time offset)")
-            return None
-        return deskew(raw, motion, self.rig.T_B_L, t_ns)
+        return scan
+
+    def _nearest_deskewed(
+        self, cursor: ScanCursor, T_B_S: np.ndarray, t_ns: int, motion: MotionModel
+    ) -> DeskewedScan | None:
+        """The scan nearest the keyframe time (within ``max_scan_image_offset_s``), de-skewed
+        to it; None when the laser has none that close."""
+        raw = cursor.nearest(t_ns, round(self.config.hybrid.max_scan_image_offset_s * 1e9))
+        return None if raw is None else deskew(raw, motion, T_B_S, t_ns)
 
     def _match(
         self,
