@@ -253,9 +253,10 @@ class SolverSettings(_Section):
     ``both``: LM written, its difference from iSAM2 reported."""
     fixed_lag_s: float | None = Field(20.0, gt=0.0)
     """With ``method: isam2``, the incremental pass is GTSAM's IncrementalFixedLagSmoother
-    (iSAM2 over the last this many seconds; older keyframes are marginalised, their
-    estimate and covariance taken as they leave): memory and time per keyframe stay
-    bounded however long the session.  ``null``: iSAM2 over the whole session (memory
+    (iSAM2 over the last this many seconds; older keyframes are marginalised, and once
+    the session is over a Rauch–Tung–Striebel pass smooths them back from the final
+    window, ``backward.py``): memory and time per keyframe stay bounded however long the
+    session.  ``null``: iSAM2 over the whole session (memory
     and update time grow with it).  ``batch`` and ``both`` always run full iSAM2, as the
     batch solve needs the whole graph anyway.  Must exceed ``max_track_views`` keyframes
     (a track's views become factors only when it ends)."""

@@ -141,7 +141,7 @@ def _finish(
     keys = [X(k) for k in range(n)]
     comparison = None
     if run.solver.fixed_lag:
-        run.marginals_older_than(float("inf"))
+        run.smooth_departed()
         states = [run.states[k] for k in range(n)]
         covs = [run.covariances.get(k) for k in range(n)] if cfg.solver.covariances else None
     else:

@@ -3,7 +3,8 @@
 The state of the pass lives in one object so that ``estimator.fuse`` reads as
 its steps.  It keeps the newest estimate of every keyframe (for the front
 end's predictions) and, with a fixed-lag smoother, each keyframe's estimate
-and covariance as it leaves the window.
+and covariance as it leaves the window, for the backward pass that smooths them
+once the session is over.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import B, V, X
+from hybridnav.stages.fuse.backward import BackwardPass, state_keys
 from hybridnav.stages.fuse.config import FuseConfig
 from hybridnav.stages.fuse.graph import FusionGraph
 from hybridnav.stages.fuse.imu import ImuTimeline, preintegration_params
@@ -49,6 +51,7 @@ class KeyframePass:
         self.covariances: dict[int, np.ndarray] = {}
         self.window_start = 0
         """First keyframe still inside a fixed-lag smoother's window."""
+        self.backward = BackwardPass(self.use_imu)
 
     def schedule(self) -> tuple[np.ndarray, dict[int, list[int]], np.ndarray | None, int]:
         """Keyframe times, fixes per keyframe, the used-fix mask and the session start."""
@@ -146,13 +149,30 @@ class KeyframePass:
         self.marginals_older_than(max(stamps.values()) - float(self.config.solver.fixed_lag_s or 0))
 
     def marginals_older_than(self, horizon: float) -> None:
-        """Covariances of the keyframes (still in the smoother) older than ``horizon`` (s);
-        they are about to leave the window, which then starts after them."""
+        """Let the keyframes older than ``horizon`` (s) leave the window (which then starts
+        after them), each with what the backward pass needs."""
         times = self.graph.keyframe_t_ns
         while self.window_start < len(times) and times[self.window_start] * 1e-9 < horizon:
-            if self.config.solver.covariances:
-                self.covariances[self.window_start] = self.solver.marginal(X(self.window_start))
+            k = self.window_start
+            keys = state_keys(k, self.use_imu) + state_keys(k + 1, self.use_imu)
+            P = self.backward.depart(
+                k, self.states[k], self.states[k + 1], self.solver.joint_marginal(keys)
+            )
+            self.covariances[k] = P[:6, :6]
             self.window_start += 1
+
+    def smooth_departed(self) -> None:
+        """After the last update: the final window's estimates and covariances as they are,
+        and the keyframes that left before it smoothed back from them."""
+        n, first = self.graph.n_keyframes, self.window_start
+        for k in range(first, n):
+            self.covariances[k] = self.solver.marginal(X(k))
+        if first == 0:
+            return
+        kept = self.solver.joint_marginal(state_keys(first, self.use_imu))
+        states, covs = self.backward.smooth([self.states[k] for k in range(first + 1)], first, kept)
+        for k in range(first):
+            self.states[k], self.covariances[k] = states[k], covs[k][:6, :6]
 
     def _keep_window_estimates(self) -> None:
         values = self.solver.estimate()

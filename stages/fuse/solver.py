@@ -115,6 +115,12 @@ class IncrementalSolver:
             return np.asarray(self.smoother.marginalCovariance(key))
         return np.asarray(self.isam.marginalCovariance(key))
 
+    def joint_marginal(self, keys: list[int]) -> np.ndarray:
+        """Joint marginal covariance of ``keys``, blocks in their order."""
+        isam = self.smoother.getISAM2() if self.fixed_lag else self.isam
+        joint = isam.jointMarginalCovariance(keys)
+        return np.block([[np.asarray(joint.at(a, b)) for b in keys] for a in keys])
+
 
 def batch_solve(
     graph: gtsam.NonlinearFactorGraph,
