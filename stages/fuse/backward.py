@@ -56,10 +56,12 @@ def _retract(a: State, d: np.ndarray, with_imu: bool) -> State:
 @dataclass(frozen=True)
 class _Departure:
     state: State
-    next_state: State
     covariance: np.ndarray
-    next_covariance: np.ndarray
-    gain: np.ndarray
+    next_state: State | None = None
+    """None: keyframe k + 1 was not in the smoother yet (a gap in the data longer than the
+    lag), so nothing later reaches k through the pass and it keeps its estimate."""
+    next_covariance: np.ndarray | None = None
+    gain: np.ndarray | None = None
 
 
 class BackwardPass:
@@ -69,13 +71,19 @@ class BackwardPass:
         self.with_imu = with_imu
         self._departed: dict[int, _Departure] = {}
 
-    def depart(self, k: int, state: State, next_state: State, joint: np.ndarray) -> np.ndarray:
+    def depart(
+        self, k: int, state: State, next_state: State | None, joint: np.ndarray
+    ) -> np.ndarray:
         """Keyframe k leaves with ``state`` while k + 1 is at ``next_state``; ``joint`` is
-        their joint marginal covariance (k's tangent first).  Returns k's covariance then."""
+        their joint marginal covariance (k's tangent first), or k's alone when k + 1 is not
+        in the smoother.  Returns k's covariance then."""
+        if next_state is None:
+            self._departed[k] = _Departure(state, joint)
+            return joint
         n = joint.shape[0] // 2
         P, C, Pn = joint[:n, :n], joint[:n, n:], joint[n:, n:]
         gain = np.linalg.solve(Pn, C.T).T
-        self._departed[k] = _Departure(state, next_state, P, Pn, gain)
+        self._departed[k] = _Departure(state, P, next_state, Pn, gain)
         return P
 
     def smooth(
@@ -88,6 +96,9 @@ class BackwardPass:
         covs: list[np.ndarray] = [np.empty(0)] * first_kept + [kept_covariance]
         for k in range(first_kept - 1, -1, -1):
             dep = self._departed[k]
+            if dep.next_state is None or dep.gain is None or dep.next_covariance is None:
+                out[k], covs[k] = dep.state, dep.covariance
+                continue
             d = _local(dep.next_state, out[k + 1], self.with_imu)
             out[k] = _retract(dep.state, dep.gain @ d, self.with_imu)
             P = dep.covariance + dep.gain @ (covs[k + 1] - dep.next_covariance) @ dep.gain.T

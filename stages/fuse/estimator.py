@@ -116,7 +116,7 @@ def _run(
             run.add_gnss(k, gnss_per_kf[k])
         if frontend is not None:
             frontend.on_keyframe(k, t, run.motion, graph, run.solver)
-        if k % config.solver.update_every == 0 or k == times.size - 1:
+        if run.update_due(k, times):
             run.update(k)
             run.refresh(k)
         else:

@@ -131,6 +131,15 @@ class KeyframePass:
             bias if self.use_imu else None,
         )
 
+    def update_due(self, k: int, times: np.ndarray) -> bool:
+        """Update after keyframe k every ``update_every`` keyframes, at the last one, and
+        before a gap in the data longer than a fixed lag: the next update would let k go,
+        and the smoother must have held it to give its estimate and covariance."""
+        if k % self.config.solver.update_every == 0 or k == times.size - 1:
+            return True
+        lag = self.config.solver.fixed_lag_s
+        return self.solver.fixed_lag and lag is not None and (times[k + 1] - times[k]) * 1e-9 >= lag
+
     def update(self, k: int) -> None:
         factors, values, stamps = self.graph.pop_new()
         if self.solver.fixed_lag:
@@ -154,10 +163,12 @@ class KeyframePass:
         times = self.graph.keyframe_t_ns
         while self.window_start < len(times) and times[self.window_start] * 1e-9 < horizon:
             k = self.window_start
-            keys = state_keys(k, self.use_imu) + state_keys(k + 1, self.use_imu)
-            P = self.backward.depart(
-                k, self.states[k], self.states[k + 1], self.solver.joint_marginal(keys)
-            )
+            keys = state_keys(k, self.use_imu)
+            if self.solver.holds(X(k + 1)):
+                joint = self.solver.joint_marginal(keys + state_keys(k + 1, self.use_imu))
+                P = self.backward.depart(k, self.states[k], self.states[k + 1], joint)
+            else:
+                P = self.backward.depart(k, self.states[k], None, self.solver.joint_marginal(keys))
             self.covariances[k] = P[:6, :6]
             self.window_start += 1
 

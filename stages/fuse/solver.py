@@ -115,6 +115,11 @@ class IncrementalSolver:
             return np.asarray(self.smoother.marginalCovariance(key))
         return np.asarray(self.isam.marginalCovariance(key))
 
+    def holds(self, key: int) -> bool:
+        """Whether the solver has the variable (an update has added it)."""
+        isam = self.smoother.getISAM2() if self.fixed_lag else self.isam
+        return bool(isam.valueExists(key))
+
     def joint_marginal(self, keys: list[int]) -> np.ndarray:
         """Joint marginal covariance of ``keys``, blocks in their order."""
         isam = self.smoother.getISAM2() if self.fixed_lag else self.isam

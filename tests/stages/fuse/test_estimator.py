@@ -65,6 +65,25 @@ def test_fixed_lag_smoother_gives_nearly_the_same_answer(inputs, both):
     assert lagged.covariances is not None
 
 
+def test_fixed_lag_smoother_bridges_a_gap_longer_than_its_lag(inputs):
+    """Keyframes fall on the fixes here: without fixes from 10 to 21 s, two keyframes are
+    13 s apart, and the one before the gap must leave the 8 s window the moment the one
+    after it arrives (it used to be asked for before the smoother had it)."""
+    gnss = inputs.gnss
+    assert gnss is not None
+    t_s = (gnss.t_ns - gnss.t_ns[0]) * 1e-9
+    keep = (t_s < 10.0) | (t_s > 21.0)
+    fixes = GnssFixes(gnss.t_ns[keep], gnss.p_W[keep], gnss.sigma_m)
+    gapped = FusionInputs(inputs.imu, inputs.imu_config, inputs.gravity, fixes)
+    batch = fuse(gapped, FuseConfig.model_validate({"solver": {"method": "batch"}}))
+    lagged = fuse(gapped, FuseConfig.model_validate({"solver": {"fixed_lag_s": 8.0}}))
+    assert np.diff(lagged.keyframe_t_ns).max() == pytest.approx(13e9)
+    np.testing.assert_array_equal(lagged.keyframe_t_ns, batch.keyframe_t_ns)
+    diff = np.linalg.norm(lagged.poses[:, :3, 3] - batch.poses[:, :3, 3], axis=1)
+    assert diff.max() < 0.1
+    assert lagged.covariances is not None
+
+
 def test_graph_without_rotation_constraint_names_the_keyframe(inputs):
     config = FuseConfig.model_validate({"factors": {"imu": False}})
     with pytest.raises(FusionError, match=r"near keyframe 1 \(t = 1\.000 s, key x1\): pose not"):
