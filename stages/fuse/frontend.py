@@ -35,7 +35,13 @@ from hybridnav.stages.fuse.ground import GroundPlanes, fit_ground_line
 from hybridnav.stages.fuse.laser import DeskewedScan, ScanCursor, deskew
 from hybridnav.stages.fuse.laserline import LaserLine, line_mask, project_scan
 from hybridnav.stages.fuse.motion import MotionModel
-from hybridnav.stages.fuse.scanmatch import PlanarScan, between_factor, match_scans, planar_scan
+from hybridnav.stages.fuse.scanmatch import (
+    PlanarScan,
+    between_factor,
+    level_frame,
+    match_scans,
+    planar_scan,
+)
 from hybridnav.stages.fuse.solver import IncrementalSolver
 from hybridnav.stages.fuse.tracks import FeatureTracker, Track, undistort
 from hybridnav.stages.fuse.visual import VisualFactors
@@ -64,6 +70,8 @@ class SensorRig:
 class _KeyframeScan:
     k: int
     scan: PlanarScan
+    T_B_F: np.ndarray
+    """Where the scan's level frame was on the body (by the keyframe's predicted attitude)."""
 
 
 class SensorFrontend:
@@ -151,9 +159,13 @@ class SensorFrontend:
         pose_k = motion.pose_at(t_ns)
         scan = self._scan(k, t_ns, motion, graph)
         if scan is not None and self.config.factors.scan_matching:
-            flat = planar_scan(scan.points_L)
-            self._match(k, flat, motion, pose_k, graph)
-            self.previous = _KeyframeScan(k, flat)
+            assert self.rig.T_B_L is not None
+            R_L_F = level_frame(pose_k.rotation().matrix() @ self.rig.T_B_L[:3, :3])
+            T_B_F = self.rig.T_B_L.copy()
+            T_B_F[:3, :3] = self.rig.T_B_L[:3, :3] @ R_L_F
+            current = _KeyframeScan(k, planar_scan(scan.points_L @ R_L_F), T_B_F)
+            self._match(current, motion, pose_k, graph)
+            self.previous = current
         if self.use_camera:
             self._camera(k, t_ns, scan, motion, pose_k, graph, solver)
         if self.ground is not None:
@@ -197,29 +209,27 @@ class SensorFrontend:
         return None if raw is None else deskew(raw, motion, T_B_S, t_ns)
 
     def _match(
-        self,
-        k: int,
-        scan: PlanarScan,
-        motion: MotionModel,
-        pose_k: gtsam.Pose3,
-        graph: FusionGraph,
+        self, current: _KeyframeScan, motion: MotionModel, pose_k: gtsam.Pose3, graph: FusionGraph
     ) -> None:
-        prev = self.previous
+        prev, k = self.previous, current.k
         if prev is None or prev.k != k - 1 or motion.state is None:
             if k > 0:
                 graph.skip("scan_matching", "previous keyframe has no scan")
             return
-        T_B_L = self.rig.T_B_L
-        assert T_B_L is not None
         T_ab = motion.state.pose().between(pose_k).matrix()
-        init = invert_T(T_B_L) @ T_ab @ T_B_L
-        match = match_scans(prev.scan, scan, init, self.config.scan_matching)
+        init = invert_T(prev.T_B_F) @ T_ab @ current.T_B_F
+        match = match_scans(prev.scan, current.scan, init, self.config.scan_matching)
         if isinstance(match, str):
             graph.skip("scan_matching", match)
             return
-        factor, _ = between_factor(match, X(k - 1), X(k), T_B_L, self.config.scan_matching.huber_k)
+        factor, _ = between_factor(
+            match, X(k - 1), X(k), prev.T_B_F, current.T_B_F, self.config.scan_matching.huber_k
+        )
         graph.add("scan_matching", factor)
-        self.matches.append((k - 1, k, match.T_t_s, match.fitness, match.rmse_m))
+        T_B_L = self.rig.T_B_L
+        assert T_B_L is not None
+        T_L = invert_T(T_B_L) @ factor.measured().matrix() @ T_B_L
+        self.matches.append((k - 1, k, T_L, match.fitness, match.rmse_m))
 
     def _camera(
         self,

@@ -1,20 +1,30 @@
 """Scan-to-scan matching of 2D laser scans with open3d ICP, and its between-pose factor.
 
-The scans are 2D: their points lie in the plane z = 0 of the laser frame.
-open3d's point-to-plane ICP works on them unchanged when the target's normals
-are given in the plane (estimated here from neighbouring beams, because
-open3d's 3D normal estimation on coplanar points returns the plane's own
-normal) and the points are put exactly on z = 0: the roll, pitch and height
-rows of the normal equations are then exactly zero, and Eigen's LDLT leaves
-them at the initial guess (made planar too).  The
+A scan is matched in its *level frame* (``level_frame``): at the laser, z up
+by the body's estimated attitude, its points projected on the horizontal, as
+Cartographer does with 2D range data.  A laser mounted a little tilted sweeps
+a tilted plane, and between two keyframes that plane also moves along its own
+normal; where it cuts a vertical wall, the cut then slides sideways in the
+plane, which ICP in the laser's own plane reads as sideways motion (demo
+session, laser tilted 2°: +1.3 mm across the street per 2.4 m step, every step
+the same sign, matched from the truth; levelled: −0.1 mm).  Projected on the
+horizontal, the cut of a vertical wall is its footprint, wherever the plane
+cuts it.
+
+open3d's point-to-plane ICP works on these planar points unchanged when the
+target's normals are given in the plane (estimated here from neighbouring
+beams, because open3d's 3D normal estimation on coplanar points returns the
+plane's own normal) and the points are put exactly on z = 0: the roll, pitch
+and height rows of the normal equations are then exactly zero, and Eigen's
+LDLT leaves them at the initial guess (made planar too).  The
 information matrix is the Gauss–Newton Hessian of the point-to-plane
 residuals at the solution, scaled by the residual variance, with a floor
 (``min_sigma_m``, ``min_sigma_rad``) for what the Hessian cannot know
 (sampling: the two scans never hit the same points); the three directions a
 planar scan cannot see get ``out_of_plane_sigma``.  It is
-computed for a left perturbation in the target's laser frame and moved to the
+computed for a left perturbation in the target's level frame and moved to the
 right perturbation of the body-frame relative pose that ``BetweenFactorPose3``
-uses, with the adjoints of the ICP result and of ``T_B_L``.
+uses, with the adjoints of the ICP result and of the source's ``T_B_F``.
 """
 
 from __future__ import annotations
@@ -32,6 +42,19 @@ NORMAL_NEIGHBOURS = 2
 MAX_NEIGHBOUR_GAP_M = 0.3
 PLANAR = np.array([2, 3, 4])
 """Tangent indices (rotation z, translation x, y) a horizontal scan observes."""
+MAX_LEVEL_TILT_DEG = 45.0
+"""A laser whose plane is tilted more than this is matched in its own plane: levelling
+would squash the scan."""
+
+
+def level_frame(R_W_L: np.ndarray) -> np.ndarray:
+    """``R_L_F``: the laser's level frame F (z up, x its x axis on the horizontal), or the
+    laser's own frame when its plane is tilted more than ``MAX_LEVEL_TILT_DEG``."""
+    if abs(R_W_L[2, 2]) < np.cos(np.radians(MAX_LEVEL_TILT_DEG)):
+        return np.eye(3)
+    yaw = float(np.arctan2(R_W_L[1, 0], R_W_L[0, 0]))
+    c, s = np.cos(yaw), np.sin(yaw)
+    return R_W_L.T @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 @dataclass(frozen=True)
@@ -84,8 +107,8 @@ class PlanarScan:
     Made once per keyframe (it is the source of one match and the target of the next).
     Only points on surfaces are kept, in both roles: a corner or an isolated return in
     the source has no counterpart to slide onto and biases the match (centimetres at
-    standstill).  Exactly planar: a de-skewed point's few-millimetre height would
-    otherwise give the roll/pitch rows tiny pivots, and LDLT would divide by them.
+    standstill).  Exactly planar: a point's height in the level frame would otherwise
+    give the roll/pitch rows pivots, and LDLT would divide by them.
     """
 
     points: np.ndarray
@@ -93,9 +116,9 @@ class PlanarScan:
     raw_points: int
 
 
-def planar_scan(points_L: np.ndarray) -> PlanarScan:
-    """The surface points of a de-skewed scan with their in-plane normals."""
-    flat = points_L * [1.0, 1.0, 0.0]
+def planar_scan(points: np.ndarray) -> PlanarScan:
+    """The surface points of a de-skewed scan (in its level frame) with their normals."""
+    flat = points * [1.0, 1.0, 0.0]
     if flat.shape[0] < 2 * NORMAL_NEIGHBOURS + 1:
         return PlanarScan(np.zeros((0, 3)), np.zeros((0, 3)), int(flat.shape[0]))
     normals, ok = normals_2d(flat)
@@ -159,11 +182,17 @@ def match_scans(
 
 
 def between_factor(
-    match: ScanMatch, key_a: int, key_b: int, T_B_L: np.ndarray, huber_k: float
+    match: ScanMatch,
+    key_a: int,
+    key_b: int,
+    T_B_Fa: np.ndarray,
+    T_B_Fb: np.ndarray,
+    huber_k: float,
 ) -> tuple[gtsam.BetweenFactorPose3, np.ndarray]:
-    """Between factor on body poses a (target scan) → b (source scan), and its 6×6 covariance."""
-    T_ab = T_B_L @ match.T_t_s @ invert_T(T_B_L)
-    A = gtsam.Pose3(T_B_L).AdjointMap() @ gtsam.Pose3(match.T_t_s).inverse().AdjointMap()
+    """Between factor on body poses a (target scan) → b (source scan), and its 6×6
+    covariance; ``T_B_Fa``, ``T_B_Fb``: where each scan's matching frame was on the body."""
+    T_ab = T_B_Fa @ match.T_t_s @ invert_T(T_B_Fb)
+    A = gtsam.Pose3(T_B_Fb).AdjointMap() @ gtsam.Pose3(match.T_t_s).inverse().AdjointMap()
     cov_left = np.linalg.inv(match.information)
     cov = A @ cov_left @ A.T
     cov = 0.5 * (cov + cov.T)

@@ -1,12 +1,15 @@
-"""Scan-to-scan ICP on scenes ray-cast with open3d: accuracy, the gate schedule, refusals."""
+"""Scan-to-scan ICP on scenes ray-cast with open3d: accuracy, the gate schedule, refusals,
+and matching a tilted laser's scans in their level frames."""
 
 from __future__ import annotations
 
 import numpy as np
 import open3d as o3d
 import pytest
+from hybridnav.datasets.geometry import invert_T
 from hybridnav.stages.fuse.config import ScanMatchSettings
-from hybridnav.stages.fuse.scanmatch import match_scans, planar_scan
+from hybridnav.stages.fuse.scanmatch import between_factor, level_frame, match_scans, planar_scan
+from scipy.spatial.transform import Rotation
 
 SIGMA = 0.01
 MOTION = (2.5, 0.04, 0.01)
@@ -36,18 +39,22 @@ def _street(seed: int) -> o3d.t.geometry.RaycastingScene:
     return scene
 
 
-def _scan(scene: o3d.t.geometry.RaycastingScene, x: float, y: float, yaw: float, seed: int):
-    """A 270° 1081-beam scan (UTM-30LX-like) from the laser pose (x, y, yaw), in its frame."""
+def _points(scene: o3d.t.geometry.RaycastingScene, T_W_L: np.ndarray, seed: int) -> np.ndarray:
+    """A 270° 1081-beam scan (UTM-30LX-like) from the laser pose ``T_W_L``, in its frame."""
     rng = np.random.default_rng(seed)
     angles = np.linspace(-0.75 * np.pi, 0.75 * np.pi, 1081)
     d_L = np.column_stack([np.cos(angles), np.sin(angles), np.zeros_like(angles)])
-    c, s = np.cos(yaw), np.sin(yaw)
-    d_W = d_L @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]).T
-    rays = np.hstack([np.tile([x, y, 0.0], (len(angles), 1)), d_W]).astype(np.float32)
+    d_W = d_L @ T_W_L[:3, :3].T
+    rays = np.hstack([np.tile(T_W_L[:3, 3], (len(angles), 1)), d_W]).astype(np.float32)
     r = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy().astype(float)
     keep = r < 30.0
     r = r[keep] + rng.normal(scale=SIGMA, size=keep.sum())
-    return planar_scan(d_L[keep] * r[:, None])
+    return d_L[keep] * r[:, None]
+
+
+def _scan(scene: o3d.t.geometry.RaycastingScene, x: float, y: float, yaw: float, seed: int):
+    """A level laser's scan from (x, y, yaw)."""
+    return planar_scan(_points(scene, _planar_T(x, y, yaw), seed))
 
 
 def _planar_T(x: float, y: float, yaw: float) -> np.ndarray:
@@ -134,3 +141,58 @@ def test_too_few_points_are_refused(street_scans):
     target, source = street_scans
     settings = ScanMatchSettings(min_points=5000)
     assert match_scans(target, source, _planar_T(*MOTION), settings) == "too few laser points"
+
+
+TILT = Rotation.from_euler("xy", [3.0, 2.0], degrees=True).as_matrix()
+"""A laser mounted 3° rolled and 2° pitched on a level body (the demo's rig: about 2°)."""
+
+
+def _tilted_pair(scene, seed: int) -> tuple[np.ndarray, ...]:
+    """Two scans of the tilted laser on a level body driven by ``MOTION``: body poses, the
+    laser's mounting and each scan's points in the laser frame."""
+    T_B_L = np.eye(4)
+    T_B_L[:3, :3] = TILT
+    T_W_Ba, T_W_Bb = np.eye(4), _planar_T(*MOTION)
+    p_a = _points(scene, T_W_Ba @ T_B_L, seed)
+    p_b = _points(scene, T_W_Bb @ T_B_L, seed + 1)
+    return T_W_Ba, T_W_Bb, T_B_L, p_a, p_b
+
+
+def test_tilted_laser_is_matched_without_a_sideways_bias():
+    """Between the scans the tilted plane also moves along its normal (2.5 m × sin 2°), so
+    its cut through a vertical wall slides sideways in the plane (× tan 3°: 4.6 mm): in the
+    laser's own plane ICP reads that as sideways motion.  Levelled, the cut of a vertical
+    wall is its footprint, and the body's motion comes back right through the factor."""
+    scene = _street(seed=3)
+    laser_frame, levelled = [], []
+    for seed in range(0, 10, 2):
+        T_W_Ba, T_W_Bb, T_B_L, p_a, p_b = _tilted_pair(scene, seed)
+        truth_L = invert_T(T_W_Ba @ T_B_L) @ T_W_Bb @ T_B_L
+        match = match_scans(planar_scan(p_a), planar_scan(p_b), truth_L, ScanMatchSettings())
+        assert not isinstance(match, str), match
+        laser_frame.append((invert_T(truth_L) @ match.T_t_s)[1, 3])
+        T_B_F = []
+        for T_W_B in (T_W_Ba, T_W_Bb):
+            T = T_B_L.copy()
+            T[:3, :3] = TILT @ level_frame(T_W_B[:3, :3] @ TILT)
+            T_B_F.append(T)
+        init = invert_T(T_B_F[0]) @ invert_T(T_W_Ba) @ T_W_Bb @ T_B_F[1]
+        R_a, R_b = (level_frame(T[:3, :3] @ TILT) for T in (T_W_Ba, T_W_Bb))
+        match = match_scans(
+            planar_scan(p_a @ R_a), planar_scan(p_b @ R_b), init, ScanMatchSettings()
+        )
+        assert not isinstance(match, str), match
+        factor, _ = between_factor(match, 0, 1, T_B_F[0], T_B_F[1], 1.345)
+        error = invert_T(invert_T(T_W_Ba) @ T_W_Bb) @ factor.measured().matrix()
+        levelled.append(error[1, 3])
+        assert abs(error[0, 3]) < 0.02 and abs(np.arctan2(error[1, 0], error[0, 0])) < 1e-3
+    assert abs(np.mean(laser_frame)) > 0.003, laser_frame  # measured −4.6 mm
+    assert abs(np.mean(levelled)) < 0.001, levelled  # measured −0.2 mm
+
+
+def test_a_laser_far_from_level_is_matched_in_its_own_plane():
+    """A vertical laser's plane would collapse onto a line if levelled."""
+    vertical = Rotation.from_euler("x", 90.0, degrees=True).as_matrix()
+    np.testing.assert_array_equal(level_frame(vertical), np.eye(3))
+    R_L_F = level_frame(TILT)
+    np.testing.assert_allclose((TILT @ R_L_F)[:, 2], [0.0, 0.0, 1.0], atol=1e-12)
