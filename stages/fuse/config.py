@@ -197,8 +197,11 @@ class ScanMatchSettings(_Section):
     """Scales the ICP Hessian; < 1 admits that neighbouring residuals are correlated."""
     min_sigma_m: float = Field(0.01, ge=0.0)
     """Sigma added to the ICP translation (scan-to-scan sampling error the Hessian misses)."""
-    min_sigma_rad: float = Field(0.001, ge=0.0)
-    """Sigma added to the ICP yaw."""
+    min_sigma_rad: float = Field(0.0003, ge=0.0)
+    """Sigma added to the ICP yaw.  Levelled matches are 0.25 mrad RMS off in yaw on the
+    demo session (against the truth, unbiased), and with 1 mrad here the gyro and the
+    camera outweighed them: the demo's heading drifted 2 mrad and its map was 106 mm off
+    (55 mm with 0.3 mrad; better on 8 of 12 sessions, README)."""
     out_of_plane_sigma: float = Field(1.0, gt=0.0)
     """Sigma (rad, m) given to the roll, pitch and height a planar scan cannot see."""
     huber_k: float = Field(1.345, gt=0.0)
