@@ -160,10 +160,9 @@ class SensorFrontend:
         scan = self._scan(k, t_ns, motion, graph)
         if scan is not None and self.config.factors.scan_matching:
             assert self.rig.T_B_L is not None
-            R_L_F = level_frame(pose_k.rotation().matrix() @ self.rig.T_B_L[:3, :3])
-            T_B_F = self.rig.T_B_L.copy()
-            T_B_F[:3, :3] = self.rig.T_B_L[:3, :3] @ R_L_F
-            current = _KeyframeScan(k, planar_scan(scan.points_L @ R_L_F), T_B_F)
+            T_L_F = level_frame(pose_k.rotation().matrix() @ self.rig.T_B_L[:3, :3])
+            points_F = scan.points_L @ T_L_F[:3, :3]
+            current = _KeyframeScan(k, planar_scan(points_F), self.rig.T_B_L @ T_L_F)
             self._match(current, motion, pose_k, graph)
             self.previous = current
         if self.use_camera:

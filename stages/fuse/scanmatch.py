@@ -48,13 +48,16 @@ would squash the scan."""
 
 
 def level_frame(R_W_L: np.ndarray) -> np.ndarray:
-    """``R_L_F``: the laser's level frame F (z up, x its x axis on the horizontal), or the
-    laser's own frame when its plane is tilted more than ``MAX_LEVEL_TILT_DEG``."""
+    """``T_L_F``: the laser's level frame F (at the laser, z up, x its x axis on the
+    horizontal), or the laser's own frame when its plane is tilted more than
+    ``MAX_LEVEL_TILT_DEG``.  A scan's points in F are ``points_L @ T_L_F[:3, :3]``."""
+    T_L_F = np.eye(4)
     if abs(R_W_L[2, 2]) < np.cos(np.radians(MAX_LEVEL_TILT_DEG)):
-        return np.eye(3)
+        return T_L_F
     yaw = float(np.arctan2(R_W_L[1, 0], R_W_L[0, 0]))
     c, s = np.cos(yaw), np.sin(yaw)
-    return R_W_L.T @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    T_L_F[:3, :3] = R_W_L.T @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return T_L_F
 
 
 @dataclass(frozen=True)

@@ -171,15 +171,14 @@ def test_tilted_laser_is_matched_without_a_sideways_bias():
         match = match_scans(planar_scan(p_a), planar_scan(p_b), truth_L, ScanMatchSettings())
         assert not isinstance(match, str), match
         laser_frame.append((invert_T(truth_L) @ match.T_t_s)[1, 3])
-        T_B_F = []
-        for T_W_B in (T_W_Ba, T_W_Bb):
-            T = T_B_L.copy()
-            T[:3, :3] = TILT @ level_frame(T_W_B[:3, :3] @ TILT)
-            T_B_F.append(T)
+        T_a, T_b = (level_frame(T_W_B[:3, :3] @ TILT) for T_W_B in (T_W_Ba, T_W_Bb))
+        T_B_F = [T_B_L @ T_a, T_B_L @ T_b]
         init = invert_T(T_B_F[0]) @ invert_T(T_W_Ba) @ T_W_Bb @ T_B_F[1]
-        R_a, R_b = (level_frame(T[:3, :3] @ TILT) for T in (T_W_Ba, T_W_Bb))
         match = match_scans(
-            planar_scan(p_a @ R_a), planar_scan(p_b @ R_b), init, ScanMatchSettings()
+            planar_scan(p_a @ T_a[:3, :3]),
+            planar_scan(p_b @ T_b[:3, :3]),
+            init,
+            ScanMatchSettings(),
         )
         assert not isinstance(match, str), match
         factor, _ = between_factor(match, 0, 1, T_B_F[0], T_B_F[1], 1.345)
@@ -193,6 +192,7 @@ def test_tilted_laser_is_matched_without_a_sideways_bias():
 def test_a_laser_far_from_level_is_matched_in_its_own_plane():
     """A vertical laser's plane would collapse onto a line if levelled."""
     vertical = Rotation.from_euler("x", 90.0, degrees=True).as_matrix()
-    np.testing.assert_array_equal(level_frame(vertical), np.eye(3))
-    R_L_F = level_frame(TILT)
-    np.testing.assert_allclose((TILT @ R_L_F)[:, 2], [0.0, 0.0, 1.0], atol=1e-12)
+    np.testing.assert_array_equal(level_frame(vertical), np.eye(4))
+    T_L_F = level_frame(TILT)
+    np.testing.assert_allclose((TILT @ T_L_F[:3, :3])[:, 2], [0.0, 0.0, 1.0], atol=1e-12)
+    np.testing.assert_array_equal(T_L_F[:3, 3], np.zeros(3))
