@@ -176,8 +176,9 @@ class KeyframePass:
         """After the last update: the final window's estimates and covariances as they are,
         and the keyframes that left before it smoothed back from them."""
         n, first = self.graph.n_keyframes, self.window_start
-        for k in range(first, n):
-            self.covariances[k] = self.solver.marginal(X(k))
+        if self.config.solver.covariances:
+            for k in range(first, n):
+                self.covariances[k] = self.solver.marginal(X(k))
         if first == 0:
             return
         kept = self.solver.joint_marginal(state_keys(first, self.use_imu))
