@@ -63,10 +63,10 @@ class VisualFactors:
         self.next_landmark = 0
         self.hybrid_per_keyframe: list[int] = []
         self.centres: dict[int, np.ndarray] = {}
+        """Predicted camera centre of every keyframe (for the smart factors' baseline)."""
         self.now_ns = 0
         """Time of the keyframe being processed: a landmark seen now must stay in a
         fixed-lag window at least until then."""
-        """Predicted camera centre of every keyframe (for the smart factors' baseline)."""
 
     def use_factorization(self, factorization: str) -> None:
         """Smart factors linearise to Hessian blocks (fast) under CHOLESKY, to Jacobians
