@@ -221,7 +221,7 @@ class SensorFrontend:
         if isinstance(match, str):
             graph.skip("scan_matching", match)
             return
-        factor, _ = between_factor(
+        factor = between_factor(
             match, X(k - 1), X(k), prev.T_B_F, current.T_B_F, self.config.scan_matching.huber_k
         )
         graph.add("scan_matching", factor)

@@ -191,9 +191,9 @@ def between_factor(
     T_B_Fa: np.ndarray,
     T_B_Fb: np.ndarray,
     huber_k: float,
-) -> tuple[gtsam.BetweenFactorPose3, np.ndarray]:
-    """Between factor on body poses a (target scan) → b (source scan), and its 6×6
-    covariance; ``T_B_Fa``, ``T_B_Fb``: where each scan's matching frame was on the body."""
+) -> gtsam.BetweenFactorPose3:
+    """Between factor on body poses a (target scan) → b (source scan); ``T_B_Fa``,
+    ``T_B_Fb``: where each scan's matching frame was on the body."""
     T_ab = T_B_Fa @ match.T_t_s @ invert_T(T_B_Fb)
     A = gtsam.Pose3(T_B_Fb).AdjointMap() @ gtsam.Pose3(match.T_t_s).inverse().AdjointMap()
     cov_left = np.linalg.inv(match.information)
@@ -203,4 +203,4 @@ def between_factor(
         gtsam.noiseModel.mEstimator.Huber.Create(huber_k),
         gtsam.noiseModel.Gaussian.Covariance(cov),
     )
-    return gtsam.BetweenFactorPose3(key_a, key_b, gtsam.Pose3(T_ab), noise), cov
+    return gtsam.BetweenFactorPose3(key_a, key_b, gtsam.Pose3(T_ab), noise)

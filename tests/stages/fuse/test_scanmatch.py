@@ -1,14 +1,21 @@
 """Scan-to-scan ICP on scenes ray-cast with open3d: accuracy, the gate schedule, refusals,
-and matching a tilted laser's scans in their level frames."""
+matching a tilted laser's scans in their level frames, and the between factor's noise."""
 
 from __future__ import annotations
 
+import gtsam
 import numpy as np
 import open3d as o3d
 import pytest
 from hybridnav.datasets.geometry import invert_T
 from hybridnav.stages.fuse.config import ScanMatchSettings
-from hybridnav.stages.fuse.scanmatch import between_factor, level_frame, match_scans, planar_scan
+from hybridnav.stages.fuse.scanmatch import (
+    ScanMatch,
+    between_factor,
+    level_frame,
+    match_scans,
+    planar_scan,
+)
 from scipy.spatial.transform import Rotation
 
 SIGMA = 0.01
@@ -181,7 +188,7 @@ def test_tilted_laser_is_matched_without_a_sideways_bias():
             ScanMatchSettings(),
         )
         assert not isinstance(match, str), match
-        factor, _ = between_factor(match, 0, 1, T_B_F[0], T_B_F[1], 1.345)
+        factor = between_factor(match, 0, 1, T_B_F[0], T_B_F[1], 1.345)
         error = invert_T(invert_T(T_W_Ba) @ T_W_Bb) @ factor.measured().matrix()
         levelled.append(error[1, 3])
         assert abs(error[0, 3]) < 0.02 and abs(np.arctan2(error[1, 0], error[0, 0])) < 1e-3
@@ -196,3 +203,39 @@ def test_a_laser_far_from_level_is_matched_in_its_own_plane():
     T_L_F = level_frame(TILT)
     np.testing.assert_allclose((TILT @ T_L_F[:3, :3])[:, 2], [0.0, 0.0, 1.0], atol=1e-12)
     np.testing.assert_array_equal(T_L_F[:3, 3], np.zeros(3))
+
+
+def test_between_factor_noise_is_the_icp_covariance_seen_from_the_body():
+    """ICP's covariance is of a left perturbation of ``T_t_s`` in the target's level frame;
+    the factor's must be of the right perturbation of the body-frame relative pose that
+    ``BetweenFactorPose3`` uses.  Checked by sampling, not by the adjoint formula: over a
+    20 m link with a tilted, offset laser, a yaw error moves the far end sideways, and a
+    wrong frame would put that coupling on the wrong axes."""
+    rng = np.random.default_rng(5)
+    T_t_s = np.eye(4)
+    T_t_s[:3, :3] = Rotation.from_euler("z", 0.3).as_matrix()
+    T_t_s[:3, 3] = (20.0, 1.5, 0.0)
+    T_B_F = [np.eye(4), np.eye(4)]
+    for T, tilt, lever in zip(
+        T_B_F, (0.03, 0.05), ((1.2, -0.3, 0.8), (1.0, 0.2, 0.9)), strict=True
+    ):
+        T[:3, :3] = Rotation.from_euler("yx", (tilt, 0.2)).as_matrix()
+        T[:3, 3] = lever
+    sigmas = np.array([0.02, 0.02, 0.002, 0.01, 0.03, 0.02])
+    corr = np.eye(6)
+    corr[2, 4] = corr[4, 2] = 0.5
+    cov_left = corr * np.outer(sigmas, sigmas)
+    match = ScanMatch(T_t_s, np.linalg.inv(cov_left), 1.0, 0.0, 100)
+    factor = between_factor(match, 0, 1, T_B_F[0], T_B_F[1], 1.345)
+    claimed = factor.noiseModel().noise().covariance()
+    measured = gtsam.Pose3(factor.measured().matrix())
+    deltas = rng.multivariate_normal(np.zeros(6), cov_left, size=20000)
+    samples = np.array([
+        gtsam.Pose3.Logmap(measured.between(gtsam.Pose3(
+            T_B_F[0] @ gtsam.Pose3.Expmap(d).matrix() @ T_t_s @ invert_T(T_B_F[1])
+        )))
+        for d in deltas
+    ])  # fmt: skip
+    np.testing.assert_allclose(np.cov(samples.T), claimed, atol=0.03 * np.max(np.diag(claimed)))
+    np.testing.assert_allclose(np.sqrt(np.diag(np.cov(samples.T))), np.sqrt(np.diag(claimed)),
+                               rtol=0.03)  # fmt: skip
