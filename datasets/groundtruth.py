@@ -9,6 +9,7 @@ when a dataset is opened, with the same strict CSV parser as the streams.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -16,8 +17,9 @@ from hybridnav.datasets import layout
 from hybridnav.datasets.calibration_file import load_calibration_yaml
 from hybridnav.datasets.csvio import read_csv_blocks
 from hybridnav.datasets.geometry import make_T, quat_wxyz_to_R, quat_wxyz_to_xyzw
+from hybridnav.datasets.pose_track import PoseTrack
 from hybridnav.pipeline.errors import DatasetError
-from scipy.spatial.transform import Rotation, Slerp
+from scipy.spatial.transform import Rotation
 
 STATE_COLUMNS = (
     "#timestamp",
@@ -67,16 +69,18 @@ class StateTrajectory:
         part = (self.p_W_B, self.q_W_B, self.v_W_B, self.b_g, self.b_a)
         return StateTrajectory(self.t_ns[:n], *(a[:n] for a in part))
 
+    @cached_property
+    def track(self) -> PoseTrack:
+        """The poses as an interpolating track (built once: the evaluation and the map
+        stage query it repeatedly)."""
+        R = Rotation.from_quat(quat_wxyz_to_xyzw(self.q_W_B))
+        return PoseTrack.from_arrays(self.t_ns, self.p_W_B, R)
+
     def poses_at(self, t_ns: np.ndarray) -> np.ndarray:
         """``T_W_B`` at times ``t_ns`` (clipped to the span), shape (N, 4, 4): slerp on the
         rotation, linear on the position, as evo's interpolation sync does."""
-        t = (self.t_ns - self.t_ns[0]) * 1e-9
-        s = np.clip((np.asarray(t_ns, dtype=np.int64) - self.t_ns[0]) * 1e-9, t[0], t[-1])
-        slerp = Slerp(t, Rotation.from_quat(quat_wxyz_to_xyzw(self.q_W_B)))
-        T = np.tile(np.eye(4), (s.size, 1, 1))
-        T[:, :3, :3] = slerp(s).as_matrix()
-        T[:, :3, 3] = np.column_stack([np.interp(s, t, self.p_W_B[:, i]) for i in range(3)])
-        return T
+        t0, t1 = self.track.span_ns
+        return self.track.poses_at(np.clip(np.asarray(t_ns, dtype=np.int64), t0, t1))
 
     def poses(self, rows: slice = slice(None)) -> np.ndarray:
         """``T_W_B`` of the states ``rows`` (all by default), shape (N, 4, 4); a slice lets a

@@ -14,8 +14,8 @@ towards zero (the trajectory was itself fitted to the mistimed scans: a true
 from __future__ import annotations
 
 import numpy as np
-from hybridnav.stages.fuse.metrics import positions_at
-from scipy.spatial.transform import Rotation, Slerp
+from hybridnav.datasets.pose_track import PoseTrack
+from scipy.spatial.transform import Rotation
 
 SEARCH_S = 0.5
 STEP_S = 0.005
@@ -42,17 +42,13 @@ def scan_time_offset(
     # Every candidate time at once: (candidates, matches) for both ends of each match.
     t_a = keyframe_t_ns[i][None, :] - shifts[:, None]
     t_b = keyframe_t_ns[j][None, :] - shifts[:, None]
-    t = (dense_t_ns - dense_t_ns[0]) * 1e-9
-    slerp = Slerp(t, Rotation.from_matrix(dense_poses[:, :3, :3]))
+    track = PoseTrack.from_arrays(
+        dense_t_ns, dense_poses[:, :3, 3], Rotation.from_matrix(dense_poses[:, :3, :3])
+    )
 
     def poses(q_ns: np.ndarray) -> np.ndarray:
-        q = q_ns.ravel()
-        out = np.tile(np.eye(4), (q.size, 1, 1))
-        out[:, :3, :3] = slerp(np.clip((q - dense_t_ns[0]) * 1e-9, t[0], t[-1])).as_matrix()
-        out[:, :3, 3] = positions_at(
-            dense_t_ns, dense_poses, np.clip(q, dense_t_ns[0], dense_t_ns[-1])
-        )
-        return out.reshape(*q_ns.shape, 4, 4)
+        q = np.clip(q_ns.ravel(), *track.span_ns)
+        return track.poses_at(q).reshape(*q_ns.shape, 4, 4)
 
     A, B = poses(t_a), poses(t_b)
     T_L_B = np.linalg.inv(T_B_L)

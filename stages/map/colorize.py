@@ -22,11 +22,11 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 from hybridnav.datasets.geometry import invert_T
+from hybridnav.datasets.pose_track import PoseTrack
 from hybridnav.datasets.records import CameraFrame
 from hybridnav.datasets.sensors import CameraConfig
 from hybridnav.pipeline.stage import Progress
 from hybridnav.stages.map.config import MapConfig
-from hybridnav.stages.map.poses import PoseTrack
 
 NEAR_M = 0.1
 """Points closer to the camera than this are never coloured (behind the lens, on the rig)."""

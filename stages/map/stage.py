@@ -20,6 +20,7 @@ import numpy as np
 from evo.core.geometry import umeyama_alignment
 from hybridnav.datasets.calibration_file import read_calibration
 from hybridnav.datasets.groundtruth import StateTrajectory
+from hybridnav.datasets.pose_track import PoseTrack
 from hybridnav.pipeline.errors import ConfigError, DatasetError, StageError
 from hybridnav.pipeline.stage import StageContext
 from hybridnav.stages.map.accumulate import Accumulated, BeamFilter, accumulate
@@ -27,7 +28,6 @@ from hybridnav.stages.map.cloud import MapCloud, mesh_distance, remove_outliers,
 from hybridnav.stages.map.colorize import ColorStats, colorize
 from hybridnav.stages.map.config import MapConfig
 from hybridnav.stages.map.extrinsics import laser_mounts
-from hybridnav.stages.map.poses import PoseTrack
 
 HISTOGRAM_BINS = 40
 ALIGN_STEP_NS = 500_000_000
