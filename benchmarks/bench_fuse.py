@@ -265,6 +265,9 @@ def backpack() -> None:
             STAGE.run(ctx)
             m = json.loads((Path(tmp) / "fuse_metrics.json").read_text())
         sm = m["scan_matching"]
+        if not sm["matches"]:
+            print(f"{bag}: no scan match accepted; skipped: {m['skip_reasons']}")
+            continue
         print(
             f"{bag}: factors {m['factor_types_used']}, {sm['matches']} matches, ICP fitness "
             f"median {sm['icp_fitness']['median']:.2f}, point-to-plane RMSE median "
