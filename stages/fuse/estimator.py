@@ -103,7 +103,6 @@ def _run(
         frontend.prepare(times, run.factorization)
         frontend.on_keyframe(0, int(times[0]), run.motion, graph, run.solver)
     run.update(0)
-    run.refresh(0)
     bar.advance()
     for k in range(1, times.size):
         t = int(times[k])
@@ -118,7 +117,6 @@ def _run(
             frontend.on_keyframe(k, t, run.motion, graph, run.solver)
         if run.update_due(k, times):
             run.update(k)
-            run.refresh(k)
         else:
             run.states[k] = (
                 pose,

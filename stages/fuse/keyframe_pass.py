@@ -118,7 +118,7 @@ class KeyframePass:
         factor = gtsam.CombinedImuFactor(X(k - 1), V(k - 1), X(k), V(k), B(k - 1), B(k), pim)
         return state.pose(), state.velocity(), factor
 
-    def refresh(self, k: int) -> None:
+    def _refresh(self, k: int) -> None:
         """Read back the newest estimate of keyframe k into the motion model."""
         pose = self.solver.pose(X(k))
         vel = self.solver.vector(V(k)) if self.use_imu else np.zeros(3)
@@ -141,15 +141,19 @@ class KeyframePass:
         return self.solver.fixed_lag and lag is not None and (times[k + 1] - times[k]) * 1e-9 >= lag
 
     def update(self, k: int) -> None:
+        """Add the new factors and read back keyframe k's estimate.  GTSAM may give up in
+        any of the steps (an update can succeed and the back-substitution after it fail),
+        so all of them are one solve that fails with the stage's error."""
         factors, values, stamps = self.graph.pop_new()
-        if self.solver.fixed_lag:
-            self._marginals_before_leaving(stamps)
         try:
+            if self.solver.fixed_lag:
+                self._marginals_before_leaving(stamps)
             self.solver.update(factors, values, stamps)
+            if self.solver.fixed_lag:
+                self._keep_window_estimates()
+            self._refresh(k)
         except RuntimeError as exc:
             raise solve_error(exc, self.graph.keyframe_t_ns) from exc
-        if self.solver.fixed_lag:
-            self._keep_window_estimates()
 
     def _marginals_before_leaving(self, stamps: dict[int, float]) -> None:
         """A fixed-lag smoother forgets old keyframes: take their covariance first."""

@@ -10,6 +10,7 @@ from evo import main_ape
 from evo.core.metrics import PoseRelation
 from evo.tools import file_interface
 from fuse_run import NOISE_FREE, run_fuse
+from hybridnav.pipeline.errors import FusionError
 from hybridnav.stages.fuse.metrics import associate
 
 
@@ -77,3 +78,11 @@ def test_same_inputs_give_identical_bytes(fused, sim_session: Path, tmp_path: Pa
     run_fuse(sim_session, tmp_path, {**NOISE_FREE, "solver": {"method": "both"}})
     for name in ("trajectory_fused.tum", "trajectory_fused_cov.csv", "fuse_metrics.json"):
         assert (tmp_path / name).read_bytes() == (out / name).read_bytes(), name
+
+
+def test_without_the_imu_the_stage_names_the_unconstrained_keyframe(sim_session, tmp_path):
+    """Without IMU factors some keyframes have nothing but a scan match or a few camera
+    factors; GTSAM then gives up in the estimate after an update (not in the update
+    itself), and that must still be the stage's one-line error, not GTSAM's text."""
+    with pytest.raises(FusionError, match=r"near keyframe \d+ \(t = \d+\.\d{3} s, key x\d+\)"):
+        run_fuse(sim_session, tmp_path, {"factors": {"imu": False}})
