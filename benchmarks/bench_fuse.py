@@ -23,7 +23,8 @@ Usage: ``.venv/bin/python -m benchmarks.bench_fuse [--sessions DIR] [--quick]
   final error, height RMS and the map stage's mean distance to ``world.ply``.
 
 Sessions are simulated once into ``--sessions`` (default
-``/tmp/hybridnav_bench_fuse``) and reused.  Every fuse run is its own child
+``/tmp/hybridnav_bench_fuse``) and reused while the simulator's code is unchanged (the
+folder names carry a digest of ``datasets/``).  Every fuse run is its own child
 process, so its peak RSS is its own.  The machine's load average is printed
 with every run: on a shared machine the times are slower than it can do.
 ``--quick`` uses 30 s sessions (a smoke test of the benchmark itself).
@@ -32,6 +33,7 @@ with every run: on a shared machine the times are slower than it can do.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import resource
@@ -52,11 +54,24 @@ GROUND_SESSIONS = (("urban", 1), ("urban", 7), ("corridor", 8))
 REAL = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "real"
 
 
+def _simulator_digest() -> str:
+    """Hash of the code a simulated session comes from (``datasets/``: the simulator and
+    the writers), so that a session cached by an older simulator is never reused."""
+    root = Path(__file__).resolve().parents[1] / "datasets"
+    digest = hashlib.sha256()
+    for source in sorted(root.rglob("*.py")):
+        digest.update(source.relative_to(root).as_posix().encode())
+        digest.update(source.read_bytes())
+    return digest.hexdigest()[:10]
+
+
 def _simulated(path: Path, **options: object) -> Path:
-    """The navigation session ``options`` describe, simulated into ``path`` on first use."""
+    """The navigation session ``options`` describe, simulated on first use into ``path``
+    suffixed with the simulator's digest."""
     from hybridnav.datasets.simulate.navigation import simulate_navigation
     from hybridnav.datasets.simulate.navigation_options import navigation_config
 
+    path = path.with_name(f"{path.name}_sim{_simulator_digest()}")
     if not path.is_dir():
         print(f"simulating {path.name} (once; reused afterwards) ...", flush=True)
         t0 = time.perf_counter()
