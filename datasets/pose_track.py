@@ -1,4 +1,6 @@
-"""A trajectory that can be queried at any time: SE(3) interpolation of a TUM file.
+"""A trajectory that can be queried at any time: SE(3) interpolation of a TUM file or of
+the ground truth (the one interpolation the map stage, the evaluation and the fuse
+stage's laser clock check share).
 
 Every laser beam is measured at its own time (``t_scan + i·time_increment``), so
 placing a scan in the world needs the body pose at each beam time, not just at the

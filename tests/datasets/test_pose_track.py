@@ -31,7 +31,9 @@ def test_between_samples_rotation_follows_the_geodesic_and_position_the_chord():
     s = (query - T0) * 1e-9
     yaw = np.arctan2(T[:, 1, 0], T[:, 0, 0])
     np.testing.assert_allclose(yaw, 0.2 * s, atol=1e-12)
-    np.testing.assert_allclose(T[:, :3, 3], np.column_stack([2.0 * s, 0 * s, 0 * s + 1.5]))
+    np.testing.assert_allclose(
+        T[:, :3, 3], np.column_stack([2.0 * s, np.zeros(3), np.full(3, 1.5)])
+    )
 
 
 def test_a_time_outside_the_track_is_refused_not_extrapolated():
