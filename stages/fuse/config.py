@@ -187,6 +187,17 @@ class ScanMatchSettings(_Section):
     a wide gate pairs points across edges and lets ICP slide along a street onto an alias
     (demo session: along-street error 60 mm RMS per match at 0.5 m, up to 0.5 m from a
     4 mm prediction; 18 mm at 0.2 m).  The wide gate is the fallback for a poor prediction."""
+    prediction_gate_chi2: float | None = Field(9.21, gt=0.0)
+    """A match whose horizontal correction of the IMU-predicted motion has a squared
+    Mahalanobis distance above this is refused as a slide onto an alias along a street
+    (``scanmatch.prediction_chi2``: ICP's covariance plus the previous keyframe's velocity
+    covariance over the interval; None: no gate).  9.21 is χ²(2) at 99 %.  Checked against
+    the truth: on the 5-minute urban benchmark session it refused 12 of about 590 matches,
+    each 49–295 mm off where the prediction was 3–17 mm off, and on the demo session one
+    (123 mm off, prediction 10 mm); it let one 104 mm miss through there (d² 9.1).  The
+    velocity covariance grows when matches are refused, so the gate widens where the
+    prediction is poor: the real backpack bags keep every match, where a fixed 5 cm limit
+    had refused all of one bag's."""
     max_iterations: int = Field(30, ge=1)
     """ICP iterations."""
     min_fitness: float = Field(0.5, gt=0.0, le=1.0)

@@ -6,9 +6,12 @@ motion between the instants the scans were really taken, so the optimised
 IMU-rate trajectory agrees best with the matches when it is read at the
 scans' times shifted by that offset.  The offset that minimises the planar
 disagreement over all matches is reported; a large one is a warning that
-the hybrid ranges were taken at the wrong place.  The estimate is biased
-towards zero (the trajectory was itself fitted to the mistimed scans: a true
-150 ms offset reads as 95–125 ms), so it is a detector, not a calibration.
+the hybrid ranges were taken at the wrong place.  The matches the prediction
+gate refused are read too: a late laser's matches are the ones that contradict
+the IMU.  The estimate can be biased towards zero (the trajectory is fitted to
+the mistimed matches the gate lets through: a true 150 ms offset read as
+80–125 ms before the gate, 145 ms with it), so it is a detector, not a
+calibration.
 """
 
 from __future__ import annotations

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import cv2
 import gtsam
 import numpy as np
-from gtsam.symbol_shorthand import L, X
+from gtsam.symbol_shorthand import L, V, X
 from hybridnav.datasets.dataset import Dataset
 from hybridnav.datasets.geometry import invert_T
 from hybridnav.datasets.records import CameraFrame
@@ -37,10 +37,12 @@ from hybridnav.stages.fuse.laserline import LaserLine, line_mask, project_scan
 from hybridnav.stages.fuse.motion import MotionModel
 from hybridnav.stages.fuse.scanmatch import (
     PlanarScan,
+    ScanMatch,
     between_factor,
     level_frame,
     match_scans,
     planar_scan,
+    prediction_chi2,
 )
 from hybridnav.stages.fuse.solver import IncrementalSolver
 from hybridnav.stages.fuse.tracks import FeatureTracker, Track, undistort
@@ -103,6 +105,9 @@ class SensorFrontend:
         self.previous_pose: gtsam.Pose3 | None = None
         self.matches: list[tuple[int, int, np.ndarray, float, float]] = []
         """Accepted scan matches: keyframes i, j, ``T_Li_Lj``, ICP fitness and RMSE."""
+        self.refused: list[tuple[int, int, np.ndarray, float, float]] = []
+        """Matches the prediction gate refused, in the same form: the laser clock check
+        reads them too (a late laser's matches are the ones that contradict the IMU)."""
         self.counts = {
             "frames_unreadable": 0,
             "frames_without_features": 0,
@@ -163,7 +168,7 @@ class SensorFrontend:
             T_L_F = level_frame(pose_k.rotation().matrix() @ self.rig.T_B_L[:3, :3])
             points_F = scan.points_L @ T_L_F[:3, :3]
             current = _KeyframeScan(k, planar_scan(points_F), self.rig.T_B_L @ T_L_F)
-            self._match(current, motion, pose_k, graph)
+            self._match(current, t_ns, motion, pose_k, graph, solver)
             self.previous = current
         if self.use_camera:
             self._camera(k, t_ns, scan, motion, pose_k, graph, solver)
@@ -208,7 +213,13 @@ class SensorFrontend:
         return None if raw is None else deskew(raw, motion, T_B_S, t_ns)
 
     def _match(
-        self, current: _KeyframeScan, motion: MotionModel, pose_k: gtsam.Pose3, graph: FusionGraph
+        self,
+        current: _KeyframeScan,
+        t_ns: int,
+        motion: MotionModel,
+        pose_k: gtsam.Pose3,
+        graph: FusionGraph,
+        solver: IncrementalSolver,
     ) -> None:
         prev, k = self.previous, current.k
         if prev is None or prev.k != k - 1 or motion.state is None:
@@ -224,11 +235,45 @@ class SensorFrontend:
         factor = between_factor(
             match, X(k - 1), X(k), prev.T_B_F, current.T_B_F, self.config.scan_matching.huber_k
         )
-        graph.add("scan_matching", factor)
         T_B_L = self.rig.T_B_L
         assert T_B_L is not None
         T_L = invert_T(T_B_L) @ factor.measured().matrix() @ T_B_L
-        self.matches.append((k - 1, k, T_L, match.fitness, match.rmse_m))
+        entry = (k - 1, k, T_L, match.fitness, match.rmse_m)
+        dt = (t_ns - motion.t_ns) * 1e-9
+        if self._against_prediction(k, match, init, dt, prev.T_B_F, motion, solver):
+            graph.skip("scan_matching", "ICP correction inconsistent with the IMU prediction")
+            self.refused.append(entry)
+            return
+        graph.add("scan_matching", factor)
+        self.matches.append(entry)
+
+    def _against_prediction(
+        self,
+        k: int,
+        match: ScanMatch,
+        init: np.ndarray,
+        dt: float,
+        T_B_F: np.ndarray,
+        motion: MotionModel,
+        solver: IncrementalSolver,
+    ) -> bool:
+        """Whether the match moved the predicted motion farther than ICP and the prediction
+        can both be wrong (``prediction_gate_chi2``).  The prediction's uncertainty over
+        one interval is the previous keyframe's velocity covariance times the interval,
+        from the newest of the two keyframes before that the solver holds; without a
+        velocity covariance (no IMU, or before the first update) there is no gate.  The
+        marginal is only computed when ICP's own covariance would refuse the match."""
+        limit = self.config.scan_matching.prediction_gate_chi2
+        if limit is None or motion.state is None:
+            return False
+        if prediction_chi2(match, init, np.zeros((2, 2))) <= limit:
+            return False
+        held = [V(j) for j in (k - 1, k - 2) if j >= 0 and solver.holds(V(j))]
+        if not held:
+            return False
+        R_W_F = motion.state.pose().rotation().matrix() @ T_B_F[:3, :3]
+        cov_v = R_W_F.T @ solver.marginal(held[0]) @ R_W_F
+        return prediction_chi2(match, init, dt * dt * cov_v[:2, :2]) > limit
 
     def _camera(
         self,

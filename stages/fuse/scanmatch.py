@@ -184,6 +184,15 @@ def match_scans(
     return ScanMatch(T, info, float(result.fitness), float(np.sqrt(np.mean(r**2))), len(corr))
 
 
+def prediction_chi2(match: ScanMatch, init: np.ndarray, cov_prediction: np.ndarray) -> float:
+    """Squared Mahalanobis distance of ICP's horizontal correction of ``init`` (the
+    predicted ``T_target_source``), with ICP's covariance plus ``cov_prediction`` (2×2,
+    the prediction's x, y covariance in the target's level frame)."""
+    d = match.T_t_s[:2, 3] - init[:2, 3]
+    cov = np.linalg.inv(match.information)[3:5, 3:5] + cov_prediction
+    return float(d @ np.linalg.solve(cov, d))
+
+
 def between_factor(
     match: ScanMatch,
     key_a: int,

@@ -189,7 +189,7 @@ def _metrics(
     }
     if frontend.rig.T_B_L is not None:
         offset = scan_time_offset(
-            frontend.matches,
+            frontend.matches + frontend.refused,
             result.keyframe_t_ns,
             result.dense_t_ns,
             result.dense_poses,

@@ -148,6 +148,12 @@ def test_demo_map_accuracy(demo_run: DemoRun, tmp_path: Path) -> None:
     # 161 mm (16 σ) from the surfaces, with them 40-51 mm (README, Fusion); 8 σ guards that.
     # Aligned to the truth (the drift taken out) it is 18.6 mm; 3 σ guards the map's shape.
     assert nav["fusion"]["factors"]["ground"] > 100
+    # The prediction gate refuses along-street ICP misses of the long street (two in the
+    # demo's run; fused with the true T_CL the one refused was 123 mm off the truth where
+    # the IMU predicted to 10 mm), and no more than a few: the other matches agree.
+    reasons = json.loads((out / "fuse_metrics.json").read_text())["skip_reasons"]
+    gated = reasons.get("scan_matching: ICP correction inconsistent with the IMU prediction", 0)
+    assert 1 <= gated <= 5
     assert fused <= 8 * sigma
     assert nav["map"]["distance_to_world_aligned"]["mean_m"] <= 3 * sigma
 

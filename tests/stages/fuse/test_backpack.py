@@ -48,6 +48,9 @@ def test_runs_with_the_factor_types_the_data_allows(fused_bag):
 def test_reports_scan_matching_residuals(fused_bag):
     sm = fused_bag[0]["scan_matching"]
     assert sm["matches"] >= 10
+    # The prediction gate widens with the estimator's own velocity covariance: a real
+    # walker's IMU-only prediction keeps every match (a fixed 5 cm limit did not).
+    assert not any("IMU prediction" in reason for reason in fused_bag[0]["skip_reasons"])
     assert sm["icp_fitness"]["median"] > 0.8
     assert sm["icp_point_to_plane_rmse_m"]["median"] < 0.1
     # The optimised trajectory keeps to the matches: IMU and laser agree.

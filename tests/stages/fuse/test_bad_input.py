@@ -53,7 +53,12 @@ def test_laser_clock_offset_leaves_keyframes_without_scans(sim_session: Path, tm
     assert 8 <= without <= 12  # the first five seconds of a ten-second session
     reasons = metrics["skip_reasons"]
     assert reasons["hybrid: no scan near the image time (laser dropout or time offset)"] == without
-    assert metrics["factors"]["scan_matching"] > 0 and metrics["factors"]["imu"] > 0
+    assert metrics["factors"]["imu"] > 0
+    # The other half's scans are 5 s late: matched from the IMU's motion they find no
+    # overlap or contradict it (the prediction gate), and none becomes a factor (the one
+    # that did before the gate put the unaligned error at 0.87 m instead of 0.48 m).
+    assert metrics["factors"]["scan_matching"] == 0
+    assert reasons["scan_matching: ICP correction inconsistent with the IMU prediction"] >= 1
 
 
 def test_small_scan_image_offset_is_estimated_and_reported(sim_session: Path, tmp_path: Path):

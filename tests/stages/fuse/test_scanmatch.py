@@ -15,6 +15,7 @@ from hybridnav.stages.fuse.scanmatch import (
     level_frame,
     match_scans,
     planar_scan,
+    prediction_chi2,
 )
 from scipy.spatial.transform import Rotation
 
@@ -239,3 +240,17 @@ def test_between_factor_noise_is_the_icp_covariance_seen_from_the_body():
     np.testing.assert_allclose(np.cov(samples.T), claimed, atol=0.03 * np.max(np.diag(claimed)))
     np.testing.assert_allclose(np.sqrt(np.diag(np.cov(samples.T))), np.sqrt(np.diag(claimed)),
                                rtol=0.03)  # fmt: skip
+
+
+def test_prediction_gate_adds_the_prediction_covariance_to_icp_s():
+    """A correction of 3 ICP sigmas along x alone is d² = 9; the prediction's own
+    uncertainty along x (σ 4 cm beside ICP's 3 cm) brings it to 3² × 0.03² / 0.05²."""
+    T = np.eye(4)
+    T[:2, 3] = (2.59, 0.04)
+    init = np.eye(4)
+    init[:2, 3] = (2.50, 0.04)
+    info = np.diag([1.0, 1.0, 1e6, 1.0 / 0.03**2, 1.0 / 0.01**2, 1.0])
+    match = ScanMatch(T, info, 0.9, 0.01, 500)
+    assert prediction_chi2(match, init, np.zeros((2, 2))) == pytest.approx(9.0)
+    widened = prediction_chi2(match, init, np.diag([0.04**2, 0.0]))
+    assert widened == pytest.approx(0.09**2 / 0.05**2)
