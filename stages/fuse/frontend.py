@@ -5,7 +5,9 @@ At keyframe k (an image time when the camera is used, else a scan time):
 1. the scan nearest in time (within ``max_scan_image_offset_s``) is de-skewed
    to the keyframe time with the IMU-predicted motion;
 2. it is matched to the previous keyframe's scan (ICP, ``scanmatch.py``),
-   starting from the predicted relative motion → a between-pose factor;
+   starting from the predicted relative motion → a between-pose factor, unless
+   ICP moved that motion farther than ICP and the prediction can both be wrong
+   (the prediction gate);
 3. its points are projected into the image through ``T_C_L`` (``laserline.py``);
 4. features are tracked into the image, KLT started at IMU-predicted positions
    (``tracks.py``), and become hybrid, projection or smart factors (``visual.py``).
