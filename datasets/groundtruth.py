@@ -79,8 +79,7 @@ class StateTrajectory:
     def poses_at(self, t_ns: np.ndarray) -> np.ndarray:
         """``T_W_B`` at times ``t_ns`` (clipped to the span), shape (N, 4, 4): slerp on the
         rotation, linear on the position, as evo's interpolation sync does."""
-        t0, t1 = self.track.span_ns
-        return self.track.poses_at(np.clip(np.asarray(t_ns, dtype=np.int64), t0, t1))
+        return self.track.poses_at(t_ns, clamp=True)
 
     def poses(self, rows: slice = slice(None)) -> np.ndarray:
         """``T_W_B`` of the states ``rows`` (all by default), shape (N, 4, 4); a slice lets a

@@ -89,8 +89,11 @@ class PoseTrack:
     def _slerp(self) -> Slerp:
         return Slerp(self._rel_s, self.R_W_B)
 
-    def poses_at(self, t_ns: np.ndarray) -> np.ndarray:
-        """Interpolated ``T_W_B`` as (N, 4, 4)."""
+    def poses_at(self, t_ns: np.ndarray, clamp: bool = False) -> np.ndarray:
+        """Interpolated ``T_W_B`` as (N, 4, 4); ``clamp``: times outside the track get its
+        end poses instead of an error."""
+        if clamp:
+            t_ns = np.clip(np.asarray(t_ns, dtype=np.int64), *self.span_ns)
         R, p = self.at(t_ns)
         T = np.tile(np.eye(4), (len(p), 1, 1))
         T[:, :3, :3] = R.as_matrix()

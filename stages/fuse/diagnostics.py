@@ -50,8 +50,7 @@ def scan_time_offset(
     )
 
     def poses(q_ns: np.ndarray) -> np.ndarray:
-        q = np.clip(q_ns.ravel(), *track.span_ns)
-        return track.poses_at(q).reshape(*q_ns.shape, 4, 4)
+        return track.poses_at(q_ns.ravel(), clamp=True).reshape(*q_ns.shape, 4, 4)
 
     A, B = poses(t_a), poses(t_b)
     T_L_B = np.linalg.inv(T_B_L)
