@@ -49,8 +49,9 @@ class ImuSettings(_Section):
     integration_sigma: float = Field(1e-4, ge=0.0)
     """Continuous-time position integration noise (m/√s), GTSAM's ``integrationCovariance``."""
     max_gap_s: float = Field(0.05, gt=0.0)
-    """An interval between IMU samples longer than this is a gap: the interval is bridged
-    with the last sample and its noise inflated by ``gap_noise_scale``, and counted."""
+    """An interval between IMU samples longer than this is a gap: it is bridged by
+    interpolating between the samples around it, its keyframe interval's noise inflated by
+    ``gap_noise_scale``, and counted."""
     gap_noise_scale: float = Field(30.0, ge=1.0)
     """Noise inflation applied to the whole keyframe interval that contains an IMU gap."""
 

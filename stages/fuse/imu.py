@@ -1,11 +1,24 @@
 """IMU preintegration between arbitrary times, with gaps found and counted.
 
-Samples are held constant until the next one (zero-order hold: sample k
-covers ``[t_k, t_{k+1})``), the convention of EuRoC data and of GTSAM's own
-examples.  An interval is cut at any time, so keyframes need not fall on IMU
-samples: the sample that straddles a keyframe is split between the two
-preintegrations.  The noise densities are Kalibr's continuous-time figures of
-``imu0/sensor.yaml``, which is what ``PreintegrationCombinedParams`` expects.
+A sample is the rate at its own instant (what the simulator writes, and what
+VINS-Mono and ORB-SLAM3 assume when they integrate the mean of two consecutive
+samples).  Between two samples the signal is taken as linear, and each piece of
+an interval is integrated with the interpolated value at its middle: over a
+whole sample interval, the mean of its two samples.  GTSAM's
+``integrateMeasurement`` turns a piece's specific force into the preintegration
+frame with the rotation at the piece's start; the force is handed over turned
+by half the piece's rotation, so that it meets the rotation at the piece's middle
+(the strapdown algorithms' sculling correction, to first order).
+
+Holding each sample until the next one (zero-order hold, GTSAM's examples) lags
+the integrated motion by half a sample, 2.5 ms at 200 Hz.  Dead reckoning on a
+noise-free simulated session (urban seed 1, from the true initial state) was
+37 mm off after 29 s with the hold and 45 mm with the mean of two samples alone
+(a turn at 0.6 rad/s leaves a 7 mm/s velocity error), and 0.41 mm with both.
+
+An interval is cut at any time, so keyframes need not fall on IMU samples.  The
+noise densities are Kalibr's continuous-time figures of ``imu0/sensor.yaml``,
+which is what ``PreintegrationCombinedParams`` expects.
 """
 
 from __future__ import annotations
@@ -18,6 +31,7 @@ from hybridnav.datasets.dataset import ImuArrays
 from hybridnav.datasets.geometry import is_rigid
 from hybridnav.datasets.sensors import ImuConfig
 from hybridnav.stages.fuse.config import ImuSettings
+from scipy.spatial.transform import Rotation
 
 
 def preintegration_params(
@@ -49,12 +63,16 @@ def preintegration_params(
 
 @dataclass(frozen=True)
 class Span:
-    """The pieces of IMU data covering ``[t_a, t_b)``: sample indices and durations (s)."""
+    """The pieces of IMU data covering ``[t_a, t_b)``: their durations (s), the values
+    integrated over each (the gyro at the piece's middle, the accelerometer there turned
+    by half the piece's rotation), and the time each piece ends."""
 
-    indices: np.ndarray
     dt: np.ndarray
+    accel: np.ndarray
+    gyro: np.ndarray
+    end_ns: np.ndarray
     longest_s: float
-    """Longest piece: a gap when it exceeds the settings' ``max_gap_s``."""
+    """Longest interval between samples: a gap when it exceeds the settings' ``max_gap_s``."""
 
 
 class ImuTimeline:
@@ -76,24 +94,39 @@ class ImuTimeline:
         return int(self.t_ns[-1])
 
     def span(self, t_a_ns: int, t_b_ns: int) -> Span:
-        """The samples and their durations between two times inside the stream."""
+        """The pieces between two times inside the stream: one per sample interval, the
+        first and last cut at ``t_a`` and ``t_b``."""
         if not self.start_ns <= t_a_ns <= t_b_ns <= self.end_ns:
             raise ValueError(f"span {t_a_ns}..{t_b_ns} outside the IMU data")
+        last_sample = self.t_ns.size - 1
         first = int(np.searchsorted(self.t_ns, t_a_ns, side="right")) - 1
         last = int(np.searchsorted(self.t_ns, t_b_ns, side="left"))
-        indices = np.arange(first, last)
-        starts = np.maximum(self.t_ns[indices], t_a_ns)
-        ends = np.minimum(self.t_ns[np.minimum(indices + 1, self.t_ns.size - 1)], t_b_ns)
-        dt = (ends - starts) * 1e-9
-        keep = dt > 0.0
+        k = np.arange(first, last)
+        after = np.minimum(k + 1, last_sample)
+        starts = np.maximum(self.t_ns[k], t_a_ns)
+        ends = np.minimum(self.t_ns[after], t_b_ns)
+        keep = ends > starts
+        k, after, starts, ends = k[keep], after[keep], starts[keep], ends[keep]
+        length = (self.t_ns[after] - self.t_ns[k]).astype(float)
+        middle = (starts - self.t_ns[k]) + 0.5 * (ends - starts)
+        frac = np.divide(middle, length, out=np.zeros(k.size), where=length > 0)[:, None]
+        accel, gyro = self.imu.accel, self.imu.gyro
         gaps = np.diff(self.t_ns[max(first, 0) : last + 1]) * 1e-9
-        return Span(indices[keep], dt[keep], float(gaps.max()) if gaps.size else 0.0)
+        dt = (ends - starts) * 1e-9
+        omega = (1.0 - frac) * gyro[k] + frac * gyro[after]
+        force = (1.0 - frac) * accel[k] + frac * accel[after]
+        return Span(
+            dt=dt,
+            accel=Rotation.from_rotvec(omega * (0.5 * dt)[:, None]).apply(force),
+            gyro=omega,
+            end_ns=ends,
+            longest_s=float(gaps.max()) if gaps.size else 0.0,
+        )
 
     def integrate(self, pim: gtsam.PreintegratedCombinedMeasurements, span: Span) -> None:
         """Add the span's pieces to a preintegration."""
-        accel, gyro = self.imu.accel, self.imu.gyro
-        for k, dt in zip(span.indices, span.dt, strict=True):
-            pim.integrateMeasurement(accel[k], gyro[k], float(dt))
+        for force, omega, dt in zip(span.accel, span.gyro, span.dt, strict=True):
+            pim.integrateMeasurement(force, omega, float(dt))
 
     def propagate(
         self,
@@ -111,13 +144,12 @@ class ImuTimeline:
         span = self.span(t_a_ns, t_b_ns)
         pim = gtsam.PreintegratedCombinedMeasurements(params, bias)
         times, states = [], []
-        t = t_a_ns
-        accel, gyro = self.imu.accel, self.imu.gyro
-        for n, (k, dt) in enumerate(zip(span.indices, span.dt, strict=True)):
-            pim.integrateMeasurement(accel[k], gyro[k], float(dt))
-            t = min(int(self.t_ns[min(k + 1, self.t_ns.size - 1)]), t_b_ns)
+        for n, (force, omega, dt, t) in enumerate(
+            zip(span.accel, span.gyro, span.dt, span.end_ns, strict=True)
+        ):
+            pim.integrateMeasurement(force, omega, float(dt))
             if t == t_b_ns or (n + 1) % decimation == 0:
-                times.append(t)
+                times.append(int(t))
                 states.append(pim.predict(state, bias))
         return np.asarray(times, dtype=np.int64), states
 

@@ -56,8 +56,9 @@ def test_imu_only_follows_the_scenario_with_the_right_bias(setup, turning_scenar
         timeline, params, _initial(turning_scenario, BIAS), t_end, 10
     )
     truth = turning_scenario.pose(20.0)
-    # 100 m of travel; the zero-order hold of a slowly turning specific force costs ~2 cm.
-    np.testing.assert_allclose(poses[-1][:3, 3], truth.translation(), atol=0.05)
+    # 100 m of travel: 8 mm off (GTSAM's scenario turns its specific force within a sample
+    # in a way the first-order correction does not follow); 22 mm with a zero-order hold.
+    np.testing.assert_allclose(poses[-1][:3, 3], truth.translation(), atol=0.015)
     assert np.all(np.diff(times) > 0)
 
 
@@ -68,6 +69,51 @@ def test_imu_only_drifts_with_a_wrong_bias(setup, turning_scenario):
     _, poses = imu_only_trajectory(timeline, params, _initial(turning_scenario, wrong), t_end, 10)
     error = np.linalg.norm(poses[-1][:3, 3] - turning_scenario.pose(20.0).translation())
     assert error > 5.0  # 0.05 m/s² over 20 s is already 10 m: the baseline is honest
+
+
+@pytest.fixture(scope="module")
+def noise_free_drive(tmp_path_factory: pytest.TempPathFactory):
+    """30 s of the demo's route without any sensor error: a start, a stop, a turn at
+    0.6 rad/s and 8.8 m/s after it (no camera: only the IMU is read)."""
+    from hybridnav.datasets.native import open_native
+    from hybridnav.datasets.simulate.navigation import simulate_navigation
+    from hybridnav.datasets.simulate.navigation_options import navigation_config
+
+    config = navigation_config(
+        scene="urban", duration_s=30.0, seed=1, noise_free=True, camera_rate_hz=0.0
+    )
+    return open_native(simulate_navigation(config, tmp_path_factory.mktemp("drive") / "drive"))
+
+
+def test_dead_reckoning_of_exact_samples_follows_the_truth(noise_free_drive):
+    """The simulator writes each sample at its instant; integrated as such, exact samples
+    give back the truth (with a zero-order hold: 37 mm after 29 s; with the mean of two
+    samples but the force turned by the piece's start rotation: 45 mm)."""
+    ds = noise_free_drive
+    imu = ds.imu_arrays()
+    timeline = ImuTimeline(imu)
+    params = preintegration_params(ds.imus["imu0"], ds.info.gravity, ImuSettings())
+    truth = ds.ground_truth.states
+    t0 = int(imu.t_ns[0])
+    initial = InitialState(
+        t_ns=t0,
+        pose=gtsam.Pose3(truth.poses_at(np.array([t0]))[0]),
+        velocity=np.zeros(3),  # the route starts at rest
+        bias=gtsam.imuBias.ConstantBias(),
+        pose_covariance=np.eye(6),
+        velocity_sigma=1.0,
+        bias_sigmas=np.ones(6),
+        static=True,
+    )
+    times, poses = imu_only_trajectory(timeline, params, initial, t0 + 29_000_000_000, 200)
+    true_poses = truth.poses_at(times)
+    errors = np.linalg.norm(poses[:, :3, 3] - true_poses[:, :3, 3], axis=1)
+    assert errors.max() < 0.002
+    rotation = [
+        np.linalg.norm(gtsam.Rot3.Logmap(gtsam.Rot3(a[:3, :3]).between(gtsam.Rot3(b[:3, :3]))))
+        for a, b in zip(poses, true_poses, strict=True)
+    ]
+    assert max(rotation) < 1e-5
 
 
 def test_span_splits_samples_at_arbitrary_times(setup):
