@@ -16,10 +16,12 @@ T0_NS = 1_700_000_000_123_456_789
 """An epoch-like start: 19-digit times must not lose precision."""
 
 
-def _initial(scenario: gtsam.Scenario, bias: gtsam.imuBias.ConstantBias) -> InitialState:
-    nav = scenario.navState(0.0)
+def _initial(
+    nav: gtsam.NavState, bias: gtsam.imuBias.ConstantBias, t_ns: int = T0_NS
+) -> InitialState:
+    """The dead-reckoning start: a known state (the truth's) and bias."""
     return InitialState(
-        t_ns=T0_NS,
+        t_ns=t_ns,
         pose=nav.pose(),
         velocity=nav.velocity(),
         bias=bias,
@@ -40,7 +42,9 @@ def setup(turning_scenario, imu_config):
 def test_imu_only_equals_one_navstate_prediction(setup, turning_scenario):
     timeline, params = setup
     t_end = T0_NS + 17_345_678_901  # not on a sample: the last sample is split
-    times, poses = imu_only_trajectory(timeline, params, _initial(turning_scenario, BIAS), t_end, 1)
+    times, poses = imu_only_trajectory(
+        timeline, params, _initial(turning_scenario.navState(0.0), BIAS), t_end, 1
+    )
     assert times[0] == T0_NS and times[-1] == t_end
     pim = gtsam.PreintegratedCombinedMeasurements(params, BIAS)
     timeline.integrate(pim, timeline.span(T0_NS, t_end))
@@ -53,7 +57,7 @@ def test_imu_only_follows_the_scenario_with_the_right_bias(setup, turning_scenar
     timeline, params = setup
     t_end = T0_NS + 20_000_000_000
     times, poses = imu_only_trajectory(
-        timeline, params, _initial(turning_scenario, BIAS), t_end, 10
+        timeline, params, _initial(turning_scenario.navState(0.0), BIAS), t_end, 10
     )
     truth = turning_scenario.pose(20.0)
     # 100 m of travel: 8 mm off (GTSAM's scenario turns its specific force within a sample
@@ -66,7 +70,9 @@ def test_imu_only_drifts_with_a_wrong_bias(setup, turning_scenario):
     timeline, params = setup
     t_end = T0_NS + 20_000_000_000
     wrong = gtsam.imuBias.ConstantBias()
-    _, poses = imu_only_trajectory(timeline, params, _initial(turning_scenario, wrong), t_end, 10)
+    _, poses = imu_only_trajectory(
+        timeline, params, _initial(turning_scenario.navState(0.0), wrong), t_end, 10
+    )
     error = np.linalg.norm(poses[-1][:3, 3] - turning_scenario.pose(20.0).translation())
     assert error > 5.0  # 0.05 m/s² over 20 s is already 10 m: the baseline is honest
 
@@ -95,16 +101,9 @@ def test_dead_reckoning_of_exact_samples_follows_the_truth(noise_free_drive):
     params = preintegration_params(ds.imus["imu0"], ds.info.gravity, ImuSettings())
     truth = ds.ground_truth.states
     t0 = int(imu.t_ns[0])
-    initial = InitialState(
-        t_ns=t0,
-        pose=gtsam.Pose3(truth.poses_at(np.array([t0]))[0]),
-        velocity=np.zeros(3),  # the route starts at rest
-        bias=gtsam.imuBias.ConstantBias(),
-        pose_covariance=np.eye(6),
-        velocity_sigma=1.0,
-        bias_sigmas=np.ones(6),
-        static=True,
-    )
+    start = gtsam.Pose3(truth.poses_at(np.array([t0]))[0])
+    # The route starts at rest; the simulator's samples carry no bias.
+    initial = _initial(gtsam.NavState(start, np.zeros(3)), gtsam.imuBias.ConstantBias(), t0)
     times, poses = imu_only_trajectory(timeline, params, initial, t0 + 29_000_000_000, 200)
     true_poses = truth.poses_at(times)
     errors = np.linalg.norm(poses[:, :3, 3] - true_poses[:, :3, 3], axis=1)
