@@ -201,19 +201,39 @@ class ScanMatchSettings(_Section):
     had refused all of one bag's."""
     max_iterations: int = Field(30, ge=1)
     """ICP iterations."""
+    robust_kernel_m: PositiveFloat | None = 0.01
+    """Scale of a Cauchy kernel on ICP's point-to-plane residuals, in a second ICP from
+    the least-squares match (None: least squares only); the same weights enter the
+    information.  A pair more than a few centimetres off is a point matched to the wrong
+    surface (one side of a recess seen from one scan only, a post's far face), and in
+    least squares these pull the match along the street at speed (noise-free demo
+    session, from the true motion: −4.7 mm along and +0.085 mrad in yaw per 4–6 m step,
+    every step the same sign; refined: −2.0 mm, +0.002 mrad).  Least squares first,
+    because its basin is wider: from a prediction 2 cm off, the kernel alone stopped
+    17 mm short on a ray-cast street.  0.01 is the laser's range σ; 19 simulated
+    sessions' ATE 906 → 772 mm (README)."""
     min_fitness: float = Field(0.5, gt=0.0, le=1.0)
     """Fraction of points with a correspondence below which the match is rejected."""
     min_points: int = Field(50, ge=10)
     """Scans with fewer valid points are not matched."""
     information_scale: float = Field(0.1, gt=0.0)
-    """Scales the ICP Hessian; < 1 admits that neighbouring residuals are correlated."""
+    """Scales the ICP Hessian's translation part; < 1 admits that neighbouring residuals
+    are correlated."""
+    yaw_information_scale: float = Field(0.3, gt=0.0)
+    """The same for its yaw part.  On the demo session (robust kernel, from the true
+    motion) the matches then claim 0.15–0.22 mrad in yaw, with the floor, against
+    0.09–0.16 found; with 0.1 the Hessian alone claimed 0.19–0.33, and the gyro
+    (0.12 mrad per 0.5 s) set the heading.  The 7 mapped sessions' unaligned maps sum
+    to 214 → 173 mm with 0.3 (README)."""
     min_sigma_m: float = Field(0.01, ge=0.0)
     """Sigma added to the ICP translation (scan-to-scan sampling error the Hessian misses)."""
-    min_sigma_rad: float = Field(0.0003, ge=0.0)
-    """Sigma added to the ICP yaw.  Levelled matches are 0.25 mrad RMS off in yaw on the
-    demo session (against the truth, unbiased), and with 1 mrad here the gyro and the
-    camera outweighed them: the demo's heading drifted 2 mrad and its map was 106 mm off
-    (55 mm with 0.3 mrad; better on 8 of 12 sessions, README)."""
+    min_sigma_rad: float = Field(0.0001, ge=0.0)
+    """Sigma added to the ICP yaw.  With the robust kernel the demo's matches are
+    0.09 mrad RMS off in yaw at rest and 0.12–0.16 mrad at speed (against the truth).
+    With 0.3 mrad here the gyro outweighed them: in the first 2.5 s at rest the fused
+    heading turned 0.5 mrad where the matches held it to 0.03.  0.1 mrad: 19 sessions'
+    ATE 772 → 696 mm and unaligned ATE 2804 → 2363 mm (0.05 and 0: the same within
+    their spread; README)."""
     out_of_plane_sigma: float = Field(1.0, gt=0.0)
     """Sigma (rad, m) given to the roll, pitch and height a planar scan cannot see."""
     huber_k: float = Field(1.345, gt=0.0)

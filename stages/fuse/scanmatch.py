@@ -16,9 +16,13 @@ target's normals are given in the plane (estimated here from neighbouring
 beams, because open3d's 3D normal estimation on coplanar points returns the
 plane's own normal) and the points are put exactly on z = 0: the roll, pitch
 and height rows of the normal equations are then exactly zero, and Eigen's
-LDLT leaves them at the initial guess (made planar too).  The
-information matrix is the Gauss–Newton Hessian of the point-to-plane
-residuals at the solution, scaled by the residual variance, with a floor
+LDLT leaves them at the initial guess (made planar too).  The residuals are
+weighted by a Cauchy kernel (``robust_kernel_m``: pairs on different surfaces
+otherwise bias a match along the street at speed).  The information matrix is
+the Gauss–Newton Hessian of the weighted point-to-plane residuals at the
+solution (open3d's own IRLS weights, 1 / (1 + (r/k)²)), scaled by their
+weighted variance and by ``yaw_information_scale`` / ``information_scale``
+(neighbouring residuals are correlated), with a floor
 (``min_sigma_m``, ``min_sigma_rad``) for what the Hessian cannot know
 (sampling: the two scans never hit the same points); the three directions a
 planar scan cannot see get ``out_of_plane_sigma``.  It is
@@ -134,6 +138,7 @@ def _icp(
     distance: float,
     init: np.ndarray,
     iterations: int,
+    kernel_m: float | None,
 ) -> o3d.pipelines.registration.RegistrationResult:
     """Point-to-plane ICP on one thread: open3d's parallel sums change in the last bits from
     run to run, and the stage promises byte-identical outputs."""
@@ -145,7 +150,11 @@ def _icp(
             target,
             distance,
             init,
-            o3d.pipelines.registration.TransformationEstimationPointToPlane(),
+            o3d.pipelines.registration.TransformationEstimationPointToPlane(
+                o3d.pipelines.registration.L2Loss()
+                if kernel_m is None
+                else o3d.pipelines.registration.CauchyLoss(kernel_m)
+            ),
             o3d.pipelines.registration.ICPConvergenceCriteria(max_iteration=iterations),
         )
     finally:
@@ -161,23 +170,35 @@ def match_scans(
     if min(target.points.shape[0], source.points.shape[0]) < settings.min_points:
         return "too few surfaces with a normal"
     init = planar(init)
+    kernel_m = settings.robust_kernel_m
     source_cloud, target_cloud = _cloud(source.points), _cloud(target.points, target.normals)
     for distance in settings.max_correspondence_m:
-        result = _icp(source_cloud, target_cloud, distance, init, settings.max_iterations)
+        result = _icp(source_cloud, target_cloud, distance, init, settings.max_iterations, None)
         if result.fitness >= settings.min_fitness:
             break
     else:
         return f"ICP fitness {result.fitness:.2f} below {settings.min_fitness:g}"
+    if kernel_m is not None:
+        result = _icp(
+            source_cloud,
+            target_cloud,
+            distance,
+            np.asarray(result.transformation),
+            settings.max_iterations,
+            kernel_m,
+        )
     corr = np.asarray(result.correspondence_set)
     T = np.asarray(result.transformation)
     p = source.points[corr[:, 0]] @ T[:3, :3].T + T[:3, 3]
     q, n = target.points[corr[:, 1]], target.normals[corr[:, 1]]
     r = np.einsum("ni,ni->n", p - q, n)
     J = np.hstack([np.cross(p, n), n])
-    dof = max(corr.shape[0] - 3, 1)
-    variance = max(float(r @ r) / dof, 1e-6)
-    H = settings.information_scale * (J.T @ J) / variance
-    cov = np.linalg.inv(H[np.ix_(PLANAR, PLANAR)])
+    w = np.ones_like(r) if kernel_m is None else 1.0 / (1.0 + (r / kernel_m) ** 2)
+    dof = max(float(w.sum()) - 3, 1.0)
+    variance = max(float(w @ r**2) / dof, 1e-6)
+    scale = np.sqrt([settings.yaw_information_scale] + [settings.information_scale] * 2)
+    H = ((J * w[:, None]).T @ J)[np.ix_(PLANAR, PLANAR)] / variance * np.outer(scale, scale)
+    cov = np.linalg.inv(H)
     cov += np.diag([settings.min_sigma_rad**2, settings.min_sigma_m**2, settings.min_sigma_m**2])
     info = np.eye(6) / settings.out_of_plane_sigma**2
     info[np.ix_(PLANAR, PLANAR)] = np.linalg.inv(cov)

@@ -12,15 +12,16 @@ from hybridnav.stages.fuse import STAGE
 from hybridnav.stages.fuse.config import FuseConfig
 
 NOISE_FREE = {
-    "scan_matching": {"min_sigma_m": 0.002, "min_sigma_rad": 0.0002},
+    "scan_matching": {"min_sigma_m": 0.002, "min_sigma_rad": 0.00005},
     "hybrid": {"bearing_sigma_px": 1.0, "line_tolerance_px": 1.5},
     "frontend": {"max_features": 150},
 }
-"""Noise-free sensors warrant tighter noise than the defaults (tuned on noisy sessions): no
-floor on the ICP sigma, one-pixel features, more of them, and laser ranges for features
-up to 1.5 px from the line (the default 0.75 px was chosen on the noisy 5-minute
-benchmark sessions; on this 10 s session it halves the hybrid ranges and the unaligned
-error reaches 1.1 cm)."""
+"""Noise-free sensors warrant tighter noise than the defaults (tuned on noisy sessions):
+lower floors on the ICP sigma (with 0.2 mrad in yaw, above today's default, this 10 s
+session's unaligned error is 10.5 mm; with 0.05 mrad 9.0 mm), one-pixel features, more
+of them, and laser ranges for features up to 1.5 px from the line (the default 0.75 px
+was chosen on the noisy 5-minute benchmark sessions; on this 10 s session it halves the
+hybrid ranges and the unaligned error reaches 1.1 cm)."""
 
 
 def run_fuse(

@@ -47,7 +47,9 @@ def _street(seed: int) -> o3d.t.geometry.RaycastingScene:
     return scene
 
 
-def _points(scene: o3d.t.geometry.RaycastingScene, T_W_L: np.ndarray, seed: int) -> np.ndarray:
+def _points(
+    scene: o3d.t.geometry.RaycastingScene, T_W_L: np.ndarray, seed: int, sigma: float = SIGMA
+) -> np.ndarray:
     """A 270° 1081-beam scan (UTM-30LX-like) from the laser pose ``T_W_L``, in its frame."""
     rng = np.random.default_rng(seed)
     angles = np.linspace(-0.75 * np.pi, 0.75 * np.pi, 1081)
@@ -56,7 +58,7 @@ def _points(scene: o3d.t.geometry.RaycastingScene, T_W_L: np.ndarray, seed: int)
     rays = np.hstack([np.tile(T_W_L[:3, 3], (len(angles), 1)), d_W]).astype(np.float32)
     r = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy().astype(float)
     keep = r < 30.0
-    r = r[keep] + rng.normal(scale=SIGMA, size=keep.sum())
+    r = r[keep] + rng.normal(scale=sigma, size=keep.sum())
     return d_L[keep] * r[:, None]
 
 
@@ -99,6 +101,29 @@ def test_match_from_a_good_prediction_is_millimetre_accurate(street_scans, offse
     assert np.all(np.abs([along, across, yaw]) < 3.0 * sigma), (along, across, yaw, sigma)
 
 
+def test_robust_kernel_removes_the_pull_of_pairs_on_different_surfaces():
+    """Noise-free scans 5 m apart (0.5 s at 10 m/s), matched from the true motion: in least
+    squares the pairs on different surfaces (a setback's side seen from one scan only, a
+    post's far face) pull the match along the street and in yaw, by 12 mm and 0.07 mrad
+    RMS over these streets; with the default Cauchy kernel 3 mm and 0.004 mrad."""
+    motion = (5.0, 0.04, 0.01)
+    true = _planar_T(*motion)
+    errors: dict[float | None, list[tuple[float, float]]] = {None: [], 0.01: []}
+    for seed in range(6):
+        scene = _street(seed)
+        target = planar_scan(_points(scene, np.eye(4), 2 * seed, sigma=0.0))
+        source = planar_scan(_points(scene, true, 2 * seed + 1, sigma=0.0))
+        for kernel, found in errors.items():
+            match = match_scans(target, source, true, ScanMatchSettings(robust_kernel_m=kernel))
+            assert not isinstance(match, str), match
+            E = np.linalg.inv(true) @ match.T_t_s
+            found.append((E[0, 3], np.arctan2(E[1, 0], E[0, 0])))
+    rms = {k: np.sqrt(np.mean(np.square(v), axis=0)) for k, v in errors.items()}
+    assert ScanMatchSettings().robust_kernel_m == 0.01
+    assert rms[None][0] > 0.006 and rms[None][1] > 3e-5, rms
+    assert rms[0.01][0] < 0.5 * rms[None][0] and rms[0.01][1] < 0.2 * rms[None][1], rms
+
+
 def _hall() -> o3d.t.geometry.RaycastingScene:
     """A 24 m × 8 m hall: two long walls and two end walls, corners within range."""
     mesh = o3d.geometry.TriangleMesh()
@@ -121,12 +146,15 @@ def hall_scans():
 
 
 def test_fine_gate_first_avoids_the_corner_bias(hall_scans):
-    """With a 0.5 m gate, points near a corner pair with the other wall and pull the match
-    along the hall by a centimetre; the default schedule starts at 0.2 m and does not."""
+    """With a 0.5 m gate, points near a corner pair with the other wall and pull a least
+    squares match along the hall by a centimetre; the default schedule starts at 0.2 m and
+    does not (the robust kernel, off here, would hide the gate's share)."""
     target, source = hall_scans
     init = _planar_T(MOTION[0] + 0.01, MOTION[1] - 0.005, MOTION[2])
-    default = match_scans(target, source, init, ScanMatchSettings())
-    wide = match_scans(target, source, init, ScanMatchSettings(max_correspondence_m=(0.5,)))
+    default = match_scans(target, source, init, ScanMatchSettings(robust_kernel_m=None))
+    wide = match_scans(
+        target, source, init, ScanMatchSettings(max_correspondence_m=(0.5,), robust_kernel_m=None)
+    )
     assert not isinstance(default, str) and not isinstance(wide, str)
     assert abs(_error(default.T_t_s)[0]) < 0.003, _error(default.T_t_s)
     assert abs(_error(wide.T_t_s)[0]) > 0.008, _error(wide.T_t_s)
