@@ -124,6 +124,29 @@ def test_robust_kernel_removes_the_pull_of_pairs_on_different_surfaces():
     assert rms[0.01][0] < 0.5 * rms[None][0] and rms[0.01][1] < 0.2 * rms[None][1], rms
 
 
+@pytest.mark.parametrize("step", [0.0, 5.0])
+def test_claimed_yaw_sigma_is_honest_to_within_a_factor_of_two(step):
+    """Over twelve streets with 1 cm range noise, from a prediction 1 cm and 0.2 mrad off,
+    the yaw σ the matches claim is 1–2× their RMS yaw error (1.5× at rest, 1.8× at 5 m).
+    With the Hessian's yaw scaled by 0.1 and a 0.3 mrad floor (before) they claimed 3–4×,
+    and the gyro, claiming its share honestly, set the heading instead of the laser."""
+    motion = (step, 0.04 if step else 0.0, 0.01 if step else 0.0)
+    true = _planar_T(*motion)
+    init = _planar_T(motion[0] + 0.01, motion[1] - 0.005, motion[2] + 2e-4)
+    found, claimed = [], []
+    for seed in range(12):
+        scene = _street(seed)
+        target = planar_scan(_points(scene, np.eye(4), 2 * seed))
+        source = planar_scan(_points(scene, true, 2 * seed + 1))
+        match = match_scans(target, source, init, ScanMatchSettings())
+        assert not isinstance(match, str), match
+        E = np.linalg.inv(true) @ match.T_t_s
+        found.append(np.arctan2(E[1, 0], E[0, 0]))
+        claimed.append(np.sqrt(np.linalg.inv(match.information)[2, 2]))
+    ratio = np.sqrt(np.mean(np.square(claimed)) / np.mean(np.square(found)))
+    assert 1.0 < ratio < 2.2, ratio
+
+
 def _hall() -> o3d.t.geometry.RaycastingScene:
     """A 24 m × 8 m hall: two long walls and two end walls, corners within range."""
     mesh = o3d.geometry.TriangleMesh()
