@@ -16,9 +16,11 @@ target's normals are given in the plane (estimated here from neighbouring
 beams, because open3d's 3D normal estimation on coplanar points returns the
 plane's own normal) and the points are put exactly on z = 0: the roll, pitch
 and height rows of the normal equations are then exactly zero, and Eigen's
-LDLT leaves them at the initial guess (made planar too).  The residuals are
-weighted by a Cauchy kernel (``robust_kernel_m``: pairs on different surfaces
-otherwise bias a match along the street at speed).  The information matrix is
+LDLT leaves them at the initial guess (made planar too).  A second ICP from
+the least-squares match weights the residuals by a Cauchy kernel
+(``robust_kernel_m``: pairs on different surfaces otherwise bias a match along
+the street at speed; least squares first for its wider basin).  The
+information matrix is
 the Gauss–Newton Hessian of the weighted point-to-plane residuals at the
 solution (open3d's own IRLS weights, 1 / (1 + (r/k)²)), scaled by their
 weighted variance and by ``yaw_information_scale`` / ``information_scale``
