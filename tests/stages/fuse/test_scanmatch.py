@@ -104,8 +104,8 @@ def test_match_from_a_good_prediction_is_millimetre_accurate(street_scans, offse
 def test_robust_kernel_removes_the_pull_of_pairs_on_different_surfaces():
     """Noise-free scans 5 m apart (0.5 s at 10 m/s), matched from the true motion: in least
     squares the pairs on different surfaces (a setback's side seen from one scan only, a
-    post's far face) pull the match along the street and in yaw, by 12 mm and 0.07 mrad
-    RMS over these streets; with the default Cauchy kernel 3 mm and 0.004 mrad."""
+    post's far face) pull the match along the street and in yaw, by 11 mm and 0.08 mrad
+    RMS over these streets; with the default Cauchy kernel 4 mm and 0.003 mrad."""
     motion = (5.0, 0.04, 0.01)
     true = _planar_T(*motion)
     errors: dict[float | None, list[tuple[float, float]]] = {None: [], 0.01: []}
@@ -127,7 +127,7 @@ def test_robust_kernel_removes_the_pull_of_pairs_on_different_surfaces():
 @pytest.mark.parametrize("step", [0.0, 5.0])
 def test_claimed_yaw_sigma_is_honest_to_within_a_factor_of_two(step):
     """Over twelve streets with 1 cm range noise, from a prediction 1 cm and 0.2 mrad off,
-    the yaw σ the matches claim is 1–2× their RMS yaw error (1.5× at rest, 1.8× at 5 m).
+    the yaw σ the matches claim is 1–2.2× their RMS yaw error (1.5× at rest, 1.8× at 5 m).
     With the Hessian's yaw scaled by 0.1 and a 0.3 mrad floor (before) they claimed 3–4×,
     and the gyro, claiming its share honestly, set the heading instead of the laser."""
     motion = (step, 0.04 if step else 0.0, 0.01 if step else 0.0)
