@@ -238,6 +238,14 @@ class ScanMatchSettings(_Section):
     """Sigma (rad, m) given to the roll, pitch and height a planar scan cannot see."""
     huber_k: float = Field(1.345, gt=0.0)
     """Huber threshold of the robust scan-matching noise."""
+    older_keyframes: int = Field(3, ge=0)
+    """A keyframe's scan is also matched to the scans of up to this many keyframes before
+    the previous one, while ICP accepts them and they lie within ``max_older_m``, each
+    match started from the chain of consecutive matches in between (``frontend.py``).
+    Along a street few surfaces face the motion, and a chain of consecutive matches adds
+    up their along-street errors; a match across the chain does not."""
+    max_older_m: float = Field(12.0, gt=0.0)
+    """Older scans farther than this (by the chain of matches) are not matched."""
 
 
 class GroundSettings(_Section):
@@ -347,10 +355,12 @@ class FuseConfig(_Section):
     @model_validator(mode="after")
     def _check(self) -> FuseConfig:
         lag = self.solver.fixed_lag_s
-        span = self.frontend.max_track_views * self.keyframe_interval_s
+        views = max(self.frontend.max_track_views, self.scan_matching.older_keyframes + 2)
+        span = views * self.keyframe_interval_s
         if lag is not None and lag <= span:
             raise ValueError(
-                f"solver.fixed_lag_s ({lag:g} s) must exceed a feature track's span "
-                f"(frontend.max_track_views x keyframe_interval_s = {span:g} s)"
+                f"solver.fixed_lag_s ({lag:g} s) must exceed a feature track's span and the "
+                "oldest scan match's (max(frontend.max_track_views, "
+                f"scan_matching.older_keyframes + 2) x keyframe_interval_s = {span:g} s)"
             )
         return self

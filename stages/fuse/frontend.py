@@ -7,7 +7,8 @@ At keyframe k (an image time when the camera is used, else a scan time):
 2. it is matched to the previous keyframe's scan (ICP, ``scanmatch.py``),
    starting from the predicted relative motion → a between-pose factor, unless
    ICP moved that motion farther than ICP and the prediction can both be wrong
-   (the prediction gate);
+   (the prediction gate); then to the scans of a few keyframes before that
+   (``older_keyframes``), each started from the chain of matches in between;
 3. its points are projected into the image through ``T_C_L`` (``laserline.py``);
 4. features are tracked into the image, KLT started at IMU-predicted positions
    (``tracks.py``), and become hybrid, projection or smart factors (``visual.py``).
@@ -21,6 +22,7 @@ from __future__ import annotations
 
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
+from itertools import pairwise
 
 import cv2
 import gtsam
@@ -76,6 +78,9 @@ class _KeyframeScan:
     scan: PlanarScan
     T_B_F: np.ndarray
     """Where the scan's level frame was on the body (by the keyframe's predicted attitude)."""
+    to_previous: tuple[np.ndarray, np.ndarray] | None = None
+    """The accepted match to the previous keyframe's scan, ``T_Fprev_F`` and its 6×6
+    covariance (left, in Fprev): the links of the chain that predicts older matches."""
 
 
 class SensorFrontend:
@@ -103,7 +108,8 @@ class SensorFrontend:
             sigma = rig.laser.range_sigma if rig.laser is not None else 0.01
             T_B_C = np.asarray(rig.camera.T_BS)
             self.visual = VisualFactors(rig.camera, T_B_C, sigma, config)
-        self.previous: _KeyframeScan | None = None
+        self.recent: list[_KeyframeScan] = []
+        """The latest keyframes' scans, newest first (the previous one and older ones)."""
         self.previous_pose: gtsam.Pose3 | None = None
         self.matches: list[tuple[int, int, np.ndarray, float, float]] = []
         """Accepted scan matches: keyframes i, j, ``T_Li_Lj``, ICP fitness and RMSE."""
@@ -171,7 +177,9 @@ class SensorFrontend:
             points_F = scan.points_L @ T_L_F[:3, :3]
             current = _KeyframeScan(k, planar_scan(points_F), self.rig.T_B_L @ T_L_F)
             self._match(current, t_ns, motion, pose_k, graph, solver)
-            self.previous = current
+            self._match_older(current, graph)
+            keep = self.config.scan_matching.older_keyframes + 1
+            self.recent = [current, *self.recent][:keep]
         if self.use_camera:
             self._camera(k, t_ns, scan, motion, pose_k, graph, solver)
         if self.ground is not None:
@@ -223,7 +231,7 @@ class SensorFrontend:
         graph: FusionGraph,
         solver: IncrementalSolver,
     ) -> None:
-        prev, k = self.previous, current.k
+        prev, k = (self.recent[0] if self.recent else None), current.k
         if prev is None or prev.k != k - 1 or motion.state is None:
             if k > 0:
                 graph.skip("scan_matching", "previous keyframe has no scan")
@@ -234,13 +242,7 @@ class SensorFrontend:
         if isinstance(match, str):
             graph.skip("scan_matching", match)
             return
-        factor = between_factor(
-            match, X(k - 1), X(k), prev.T_B_F, current.T_B_F, self.config.scan_matching.huber_k
-        )
-        T_B_L = self.rig.T_B_L
-        assert T_B_L is not None
-        T_L = invert_T(T_B_L) @ factor.measured().matrix() @ T_B_L
-        entry = (k - 1, k, T_L, match.fitness, match.rmse_m)
+        factor, entry = self._factor(match, prev, current)
         dt = (t_ns - motion.t_ns) * 1e-9
         if self._against_prediction(k, match, init, dt, prev.T_B_F, motion, solver):
             graph.skip("scan_matching", "ICP correction inconsistent with the IMU prediction")
@@ -248,6 +250,54 @@ class SensorFrontend:
             return
         graph.add("scan_matching", factor)
         self.matches.append(entry)
+        current.to_previous = (match.T_t_s, np.linalg.inv(match.information))
+
+    def _factor(
+        self, match: ScanMatch, target: _KeyframeScan, source: _KeyframeScan
+    ) -> tuple[gtsam.BetweenFactorPose3, tuple[int, int, np.ndarray, float, float]]:
+        """The between factor of a match, and its entry in ``matches`` (in the laser frame)."""
+        factor = between_factor(
+            match,
+            X(target.k),
+            X(source.k),
+            target.T_B_F,
+            source.T_B_F,
+            self.config.scan_matching.huber_k,
+        )
+        T_B_L = self.rig.T_B_L
+        assert T_B_L is not None
+        T_L = invert_T(T_B_L) @ factor.measured().matrix() @ T_B_L
+        return factor, (target.k, source.k, T_L, match.fitness, match.rmse_m)
+
+    def _match_older(self, current: _KeyframeScan, graph: FusionGraph) -> None:
+        """Match the scan to the older keyframes' scans in ``recent``, nearest first, while
+        ICP accepts them within ``max_older_m``.  A chain of consecutive matches adds up
+        their errors; a match across it does not.  Each ICP starts from the chain of
+        accepted matches in between and is refused when it moves that chain farther than
+        both can be wrong (``prediction_gate_chi2``, with the chain's covariance: its
+        matches' covariances carried through the transforms after them)."""
+        if current.to_previous is None:
+            return
+        settings = self.config.scan_matching
+        init, cov = current.to_previous
+        for newer, older in pairwise(self.recent):
+            if newer.to_previous is None:
+                return
+            T_step, cov_step = newer.to_previous
+            Ad = gtsam.Pose3(T_step).AdjointMap()
+            init, cov = T_step @ init, cov_step + Ad @ cov @ Ad.T
+            if np.hypot(*init[:2, 3]) > settings.max_older_m:
+                return
+            match = match_scans(older.scan, current.scan, init, settings)
+            if isinstance(match, str):
+                return
+            limit = settings.prediction_gate_chi2
+            if limit is not None and prediction_chi2(match, init, cov[3:5, 3:5]) > limit:
+                graph.skip("scan_matching", "match to an older scan inconsistent with the chain")
+                continue
+            factor, entry = self._factor(match, older, current)
+            graph.add("scan_matching", factor)
+            self.matches.append(entry)
 
     def _against_prediction(
         self,

@@ -147,6 +147,38 @@ def test_claimed_yaw_sigma_is_honest_to_within_a_factor_of_two(step):
     assert 1.0 < ratio < 2.2, ratio
 
 
+def test_matches_across_a_chain_stop_its_random_walk_at_a_stop():
+    """Six noisy scans from one place on each of twelve streets (a vehicle at a stop),
+    each ICP started a centimetre off: the chain of consecutive matches walks along the
+    street (8.6 mm RMS at the sixth pose), and with each scan also matched to up to three
+    older ones, as the front end does (``older_keyframes``), the graph holds it to 3.2."""
+    settings = ScanMatchSettings()
+    rng = np.random.default_rng(7)
+    errors: dict[str, list[float]] = {"chain": [], "with older": []}
+    for seed in range(12):
+        scene = _street(seed)
+        scans = [planar_scan(_points(scene, np.eye(4), 100 * seed + i)) for i in range(6)]
+        graphs = {name: gtsam.NonlinearFactorGraph() for name in errors}
+        values = gtsam.Values()
+        for j, scan in enumerate(scans):
+            values.insert(j, gtsam.Pose3())
+            for i in range(max(0, j - 1 - settings.older_keyframes), j):
+                init = _planar_T(*(rng.normal(size=3) * [0.01, 0.005, 2e-4]))
+                match = match_scans(scans[i], scan, init, settings)
+                assert not isinstance(match, str), match
+                factor = between_factor(match, i, j, np.eye(4), np.eye(4), settings.huber_k)
+                graphs["with older"].add(factor)
+                if i == j - 1:
+                    graphs["chain"].add(factor)
+        for name, graph in graphs.items():
+            graph.add(gtsam.NonlinearEqualityPose3(0, gtsam.Pose3()))
+            result = gtsam.LevenbergMarquardtOptimizer(graph, values).optimize()
+            errors[name].append(result.atPose3(5).x())
+    rms = {name: float(np.sqrt(np.mean(np.square(e)))) for name, e in errors.items()}
+    assert settings.older_keyframes == 3
+    assert rms["with older"] < 0.7 * rms["chain"], rms
+
+
 def _hall() -> o3d.t.geometry.RaycastingScene:
     """A 24 m × 8 m hall: two long walls and two end walls, corners within range."""
     mesh = o3d.geometry.TriangleMesh()

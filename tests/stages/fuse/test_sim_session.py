@@ -21,13 +21,24 @@ def fused(sim_session: Path, tmp_path_factory: pytest.TempPathFactory):
     return metrics, ctx, out
 
 
-def test_noise_free_session_is_recovered_to_a_centimetre(fused):
-    metrics, _, _ = fused
+def test_noise_free_session_is_recovered_to_a_millimetre_on_the_horizontal(fused):
+    """Without a vertical laser the height is weakly observed here (σ grows to about
+    0.2 m over the 10 s), so it is held to its claimed σ; the horizontal, which the laser
+    sees, to 2 mm RMS without alignment (0.2 mm; with the scans matched only to the
+    previous keyframe's, 3.2 mm)."""
+    metrics, _, out = fused
     ev = metrics["evaluation"]["fused"]
     assert ev["distance_m"] > 15.0
     assert ev["ate_se3"]["rmse"] < 0.01
-    assert ev["ate_unaligned"]["rmse"] < 0.01
-    assert ev["final_error_m"] < 0.03
+    gt = file_interface.read_tum_trajectory_file(str(out / "trajectory_gt.tum"))
+    est = file_interface.read_tum_trajectory_file(str(out / "trajectory_fused.tum"))
+    ref, est = associate(gt, est)
+    error = est.positions_xyz - ref.positions_xyz
+    assert np.sqrt(np.mean(np.sum(error[:, :2] ** 2, axis=1))) < 0.002
+    assert np.linalg.norm(error[-1, :2]) < 0.003
+    rows = (out / "trajectory_fused_cov.csv").read_text().splitlines()[1:]
+    sigma_z = np.sqrt([float(row.split(",")[36]) for row in rows])
+    assert np.all(np.abs(error[:, 2]) < 3.0 * sigma_z)
     used = set(metrics["factor_types_used"])
     assert {"imu", "hybrid", "scan_matching", "smart"} <= used
     assert metrics["factors"]["hybrid"] > 10
@@ -71,6 +82,21 @@ def test_imu_only_is_written_and_differs_from_the_fused(fused):
     dense = file_interface.read_tum_trajectory_file(str(out / "trajectory_fused_dense.tum"))
     assert imu.num_poses == pytest.approx(dense.num_poses, rel=0.01)
     assert not np.allclose(imu.positions_xyz[-1], dense.positions_xyz[-1], atol=1e-6)
+
+
+def test_scans_are_matched_to_older_keyframes_across_the_chain(fused, sim_session, tmp_path):
+    """Besides the previous keyframe, each scan is matched to older ones within
+    ``max_older_m`` (``older_keyframes``): more scan-matching factors than keyframe
+    intervals, each reported with the consecutive ones; with none, at most one per
+    interval."""
+    metrics, _, _ = fused
+    intervals = metrics["keyframes"] - 1
+    assert metrics["factors"]["scan_matching"] > 1.5 * intervals
+    assert metrics["scan_matching"]["matches"] == metrics["factors"]["scan_matching"]
+    assert metrics["scan_matching"]["residual_planar_translation_m"]["p95"] < 0.01
+    config = {**NOISE_FREE, "scan_matching": {**NOISE_FREE["scan_matching"], "older_keyframes": 0}}
+    chain, _ = run_fuse(sim_session, tmp_path, config)
+    assert 0.9 * intervals < chain["factors"]["scan_matching"] <= intervals
 
 
 def test_same_inputs_give_identical_bytes(fused, sim_session: Path, tmp_path: Path):
