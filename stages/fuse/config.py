@@ -212,8 +212,13 @@ class ScanMatchSettings(_Section):
     because its basin is wider: from a prediction 2 cm off, the kernel alone stopped
     17 mm short on a ray-cast street.  0.01 is the laser's range σ; 19 simulated
     sessions' ATE 906 → 772 mm (README)."""
-    min_fitness: float = Field(0.5, gt=0.0, le=1.0)
-    """Fraction of points with a correspondence below which the match is rejected."""
+    min_fitness: float = Field(0.4, gt=0.0, le=1.0)
+    """Fraction of points with a correspondence below which the match is rejected.  At
+    8–10 m/s on the demo's long street a scan shares 35–50 % of its points with the
+    previous one even at the true motion (whole sectors find nothing within 0.2 m); a
+    refused match leaves the heading to the gyro.  19 simulated sessions (README): ATE
+    480 → 460 mm and the seven maps 143 → 132 mm with 0.4 instead of 0.5; 0.35 and 0.3
+    gave ATE 452 and 446 mm but maps 137 and 145 mm."""
     min_points: int = Field(50, ge=10)
     """Scans with fewer valid points are not matched."""
     information_scale: float = Field(0.1, gt=0.0)

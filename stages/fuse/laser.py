@@ -4,8 +4,9 @@ A scan's beams are measured one after the other (``time_increment``), so a
 scan taken while driving is bent by the motion.  ``deskew`` moves every beam's
 point into the laser frame at one reference time (a keyframe's image time)
 using the motion model's body poses at the scan's first and last beam,
-interpolated per beam (slerp on rotation, linear on translation: exact enough
-over the 20 ms of a scan).
+interpolated per beam (slerp on rotation, R_a·Exp(α·Log(R_aᵀR_b)), linear on
+translation: exact enough over the 20 ms of a scan).  scipy's ``Slerp`` gives the same
+to 1e-15 but took 6 ms per 1000-beam scan against 1.5 ms (scipy 1.17).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import numpy as np
 from hybridnav.datasets.geometry import invert_T
 from hybridnav.datasets.records import LaserScan
 from hybridnav.stages.fuse.motion import MotionModel
-from scipy.spatial.transform import Rotation, Slerp
+from scipy.spatial.transform import Rotation
 
 
 @dataclass(frozen=True)
@@ -48,8 +49,8 @@ def deskew(scan: LaserScan, motion: MotionModel, T_B_L: np.ndarray, t_ref_ns: in
     else:
         T_b = T_ref_inv @ motion.pose_at(t_b).matrix() @ T_B_L
         alpha = (times - t_a) / (t_b - t_a)
-        slerp = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([T_a[:3, :3], T_b[:3, :3]])))
-        R = slerp(alpha).as_matrix()
+        rotvec = Rotation.from_matrix(T_a[:3, :3].T @ T_b[:3, :3]).as_rotvec()
+        R = T_a[:3, :3] @ Rotation.from_rotvec(alpha[:, None] * rotvec).as_matrix()
         t = T_a[:3, 3] + alpha[:, None] * (T_b[:3, 3] - T_a[:3, 3])
         T_points = np.zeros((beams.size, 4, 4))
         T_points[:, :3, :3], T_points[:, :3, 3], T_points[:, 3, 3] = R, t, 1.0
