@@ -273,9 +273,10 @@ class SensorFrontend:
         """Match the scan to the older keyframes' scans in ``recent``, nearest first, while
         ICP accepts them within ``max_older_m``.  A chain of consecutive matches adds up
         their errors; a match across it does not.  Each ICP starts from the chain of
-        accepted matches in between and is refused when it moves that chain farther than
-        both can be wrong (``prediction_gate_chi2``, with the chain's covariance: its
-        matches' covariances carried through the transforms after them)."""
+        accepted matches in between (refined already, so the Cauchy ICP alone) and is
+        refused when it moves that chain farther than both can be wrong
+        (``prediction_gate_chi2``, with the chain's covariance: its matches' covariances
+        carried through the transforms after them)."""
         if current.to_previous is None:
             return
         settings = self.config.scan_matching
@@ -288,7 +289,7 @@ class SensorFrontend:
             init, cov = T_step @ init, cov_step + Ad @ cov @ Ad.T
             if np.hypot(*init[:2, 3]) > settings.max_older_m:
                 return
-            match = match_scans(older.scan, current.scan, init, settings)
+            match = match_scans(older.scan, current.scan, init, settings, least_squares_first=False)
             if isinstance(match, str):
                 return
             limit = settings.prediction_gate_chi2

@@ -19,7 +19,8 @@ and height rows of the normal equations are then exactly zero, and Eigen's
 LDLT leaves them at the initial guess (made planar too).  A second ICP from
 the least-squares match weights the residuals by a Cauchy kernel
 (``robust_kernel_m``: pairs on different surfaces otherwise bias a match along
-the street at speed; least squares first for its wider basin).  The
+the street at speed; least squares first for its wider basin, except from a chain of
+matches already refined, to an older keyframe's scan).  The
 information matrix is
 the Gauss–Newton Hessian of the weighted point-to-plane residuals at the
 solution (open3d's own IRLS weights, 1 / (1 + (r/k)²)), scaled by their
@@ -164,9 +165,17 @@ def _icp(
 
 
 def match_scans(
-    target: PlanarScan, source: PlanarScan, init: np.ndarray, settings: ScanMatchSettings
+    target: PlanarScan,
+    source: PlanarScan,
+    init: np.ndarray,
+    settings: ScanMatchSettings,
+    least_squares_first: bool = True,
 ) -> ScanMatch | str:
-    """ICP of ``source`` onto ``target`` from ``init``; the match, or why it was refused."""
+    """ICP of ``source`` onto ``target`` from ``init``; the match, or why it was refused.
+
+    ``least_squares_first=False`` is for an ``init`` made of refined matches (the chain
+    to an older keyframe's scan): its basin is not needed there, and the Cauchy ICP runs
+    alone at the finest gate (19 simulated sessions: the same accuracy, README)."""
     if min(target.raw_points, source.raw_points) < settings.min_points:
         return "too few laser points"
     if min(target.points.shape[0], source.points.shape[0]) < settings.min_points:
@@ -174,21 +183,23 @@ def match_scans(
     init = planar(init)
     kernel_m = settings.robust_kernel_m
     source_cloud, target_cloud = _cloud(source.points), _cloud(target.points, target.normals)
-    for distance in settings.max_correspondence_m:
-        result = _icp(source_cloud, target_cloud, distance, init, settings.max_iterations, None)
-        if result.fitness >= settings.min_fitness:
-            break
+    iterations = settings.max_iterations
+    refusal = "ICP fitness {:.2f} below " + f"{settings.min_fitness:g}"
+    if least_squares_first or kernel_m is None:
+        for distance in settings.max_correspondence_m:
+            result = _icp(source_cloud, target_cloud, distance, init, iterations, None)
+            if result.fitness >= settings.min_fitness:
+                break
+        else:
+            return refusal.format(result.fitness)
+        if kernel_m is not None:
+            T = np.asarray(result.transformation)
+            result = _icp(source_cloud, target_cloud, distance, T, iterations, kernel_m)
     else:
-        return f"ICP fitness {result.fitness:.2f} below {settings.min_fitness:g}"
-    if kernel_m is not None:
-        result = _icp(
-            source_cloud,
-            target_cloud,
-            distance,
-            np.asarray(result.transformation),
-            settings.max_iterations,
-            kernel_m,
-        )
+        distance = settings.max_correspondence_m[0]
+        result = _icp(source_cloud, target_cloud, distance, init, iterations, kernel_m)
+        if result.fitness < settings.min_fitness:
+            return refusal.format(result.fitness)
     corr = np.asarray(result.correspondence_set)
     T = np.asarray(result.transformation)
     p = source.points[corr[:, 0]] @ T[:3, :3].T + T[:3, 3]

@@ -145,8 +145,10 @@ def test_demo_map_accuracy(demo_run: DemoRun, tmp_path: Path) -> None:
     assert fused <= unaligned + 1.5 * sigma
     assert nav["map"]["colored_fraction"] > 0.3
     # The vertical laser's ground factors hold the height: without them the demo map was
-    # 161 mm (16 σ) from the surfaces, with them 40-51 mm (README, Fusion); 8 σ guards that.
-    # Aligned to the truth (the drift taken out) it is 18.6 mm; 3 σ guards the map's shape.
+    # 161 mm (16 σ) from the surfaces; with them and the matches to older scans 14.7 mm,
+    # and 14.7-21.8 mm between variants of equal accuracy on 19 sessions (README, Fusion):
+    # 3 σ guards that. Aligned to the truth (the drift taken out) it is 7.2-7.4 mm; 1.5 σ
+    # guards the map's shape.
     assert nav["fusion"]["factors"]["ground"] > 100
     # The prediction gate refuses along-street ICP misses of the long street (two in the
     # demo's run; fused with the true T_CL the one refused was 123 mm off the truth where
@@ -154,8 +156,8 @@ def test_demo_map_accuracy(demo_run: DemoRun, tmp_path: Path) -> None:
     reasons = json.loads((out / "fuse_metrics.json").read_text())["skip_reasons"]
     gated = reasons.get("scan_matching: ICP correction inconsistent with the IMU prediction", 0)
     assert 1 <= gated <= 5
-    assert fused <= 8 * sigma
-    assert nav["map"]["distance_to_world_aligned"]["mean_m"] <= 3 * sigma
+    assert fused <= 3 * sigma
+    assert nav["map"]["distance_to_world_aligned"]["mean_m"] <= 1.5 * sigma
 
 
 def test_report_rebuild(demo_run: DemoRun) -> None:

@@ -101,6 +101,30 @@ def test_match_from_a_good_prediction_is_millimetre_accurate(street_scans, offse
     assert np.all(np.abs([along, across, yaw]) < 3.0 * sigma), (along, across, yaw, sigma)
 
 
+def test_from_a_refined_chain_the_cauchy_icp_alone_is_as_accurate():
+    """An older scan's match starts from the chain of refined matches, millimetres off;
+    least squares' basin is not needed there.  Over twelve noisy streets at 5 and 10 m
+    the Cauchy ICP alone (``least_squares_first=False``, half the cost) is within 25 % of
+    least squares then Cauchy, along the street and in yaw (26 against 29 mm and 0.12
+    against 0.11 mrad RMS at 5 m; 67 against 68 mm and 0.26 against 0.29 at 10 m)."""
+    rng = np.random.default_rng(11)
+    for step in (5.0, 10.0):
+        true = _planar_T(step, 0.04, 0.01)
+        errors: dict[bool, list[tuple[float, float]]] = {True: [], False: []}
+        for seed in range(12):
+            scene = _street(seed)
+            target = planar_scan(_points(scene, np.eye(4), 2 * seed))
+            source = planar_scan(_points(scene, true, 2 * seed + 1))
+            init = true @ _planar_T(*(rng.normal(size=3) * [0.005, 0.002, 1e-4]))
+            for first, found in errors.items():
+                match = match_scans(target, source, init, ScanMatchSettings(), first)
+                assert not isinstance(match, str), match
+                E = np.linalg.inv(true) @ match.T_t_s
+                found.append((E[0, 3], np.arctan2(E[1, 0], E[0, 0])))
+        rms = {k: np.sqrt(np.mean(np.square(v), axis=0)) for k, v in errors.items()}
+        assert np.all(rms[False] < 1.25 * rms[True]), (step, rms)
+
+
 def test_robust_kernel_removes_the_pull_of_pairs_on_different_surfaces():
     """Noise-free scans 5 m apart (0.5 s at 10 m/s), matched from the true motion: in least
     squares the pairs on different surfaces (a setback's side seen from one scan only, a
