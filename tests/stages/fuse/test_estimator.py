@@ -88,3 +88,11 @@ def test_graph_without_rotation_constraint_names_the_keyframe(inputs):
     config = FuseConfig.model_validate({"factors": {"imu": False}})
     with pytest.raises(FusionError, match=r"near keyframe 1 \(t = 1\.000 s, key x1\): pose not"):
         fuse(inputs, config)
+
+
+def test_a_fixed_lag_shorter_than_the_oldest_scan_match_is_refused():
+    """A match to an older keyframe's scan is added one update late at most; the smoother
+    must still hold that keyframe, or GTSAM would be handed a factor on a marginalised key."""
+    with pytest.raises(ValueError, match="older_keyframes"):
+        FuseConfig.model_validate({"scan_matching": {"older_keyframes": 40}})
+    FuseConfig.model_validate({"scan_matching": {"older_keyframes": 37}})
