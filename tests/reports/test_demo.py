@@ -146,7 +146,7 @@ def test_demo_map_accuracy(demo_run: DemoRun, tmp_path: Path) -> None:
     assert nav["map"]["colored_fraction"] > 0.3
     # The vertical laser's ground factors hold the height: without them the demo map was
     # 161 mm (16 σ) from the surfaces; with them and the matches to older scans 14.7 mm,
-    # and 14.7-21.8 mm between variants of equal accuracy on 19 sessions (README, Fusion):
+    # and 14.7-21.8 mm between variants whose 19-session sums differ by 5 % or less (README):
     # 3 σ guards that. Aligned to the truth (the drift taken out) it is 7.2-7.4 mm; 1.5 σ
     # guards the map's shape.
     assert nav["fusion"]["factors"]["ground"] > 100
