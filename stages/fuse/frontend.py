@@ -280,6 +280,7 @@ class SensorFrontend:
         if current.to_previous is None:
             return
         settings = self.config.scan_matching
+        limit = settings.prediction_gate_chi2
         init, cov = current.to_previous
         for newer, older in pairwise(self.recent):
             if newer.to_previous is None:
@@ -292,7 +293,6 @@ class SensorFrontend:
             match = match_scans(older.scan, current.scan, init, settings, least_squares_first=False)
             if isinstance(match, str):
                 return
-            limit = settings.prediction_gate_chi2
             if limit is not None and prediction_chi2(match, init, cov[3:5, 3:5]) > limit:
                 graph.skip("scan_matching", "match to an older scan inconsistent with the chain")
                 continue

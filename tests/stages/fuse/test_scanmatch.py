@@ -75,9 +75,10 @@ def _planar_T(x: float, y: float, yaw: float) -> np.ndarray:
     return T
 
 
-def _error(T_est: np.ndarray) -> tuple[float, float, float]:
-    """Along-street, across-street (m) and yaw (rad) error of a match against ``MOTION``."""
-    E = np.linalg.inv(_planar_T(*MOTION)) @ T_est
+def _error(T_est: np.ndarray, true: np.ndarray | None = None) -> tuple[float, float, float]:
+    """Along-street, across-street (m) and yaw (rad) error of a match against ``true``
+    (by default ``MOTION``)."""
+    E = np.linalg.inv(_planar_T(*MOTION) if true is None else true) @ T_est
     return float(E[0, 3]), float(E[1, 3]), float(np.arctan2(E[1, 0], E[0, 0]))
 
 
@@ -119,8 +120,8 @@ def test_from_a_refined_chain_the_cauchy_icp_alone_is_as_accurate():
             for first, found in errors.items():
                 match = match_scans(target, source, init, ScanMatchSettings(), first)
                 assert not isinstance(match, str), match
-                E = np.linalg.inv(true) @ match.T_t_s
-                found.append((E[0, 3], np.arctan2(E[1, 0], E[0, 0])))
+                along, _, yaw = _error(match.T_t_s, true)
+                found.append((along, yaw))
         rms = {k: np.sqrt(np.mean(np.square(v), axis=0)) for k, v in errors.items()}
         assert np.all(rms[False] < 1.25 * rms[True]), (step, rms)
 
@@ -140,8 +141,8 @@ def test_robust_kernel_removes_the_pull_of_pairs_on_different_surfaces():
         for kernel, found in errors.items():
             match = match_scans(target, source, true, ScanMatchSettings(robust_kernel_m=kernel))
             assert not isinstance(match, str), match
-            E = np.linalg.inv(true) @ match.T_t_s
-            found.append((E[0, 3], np.arctan2(E[1, 0], E[0, 0])))
+            along, _, yaw = _error(match.T_t_s, true)
+            found.append((along, yaw))
     rms = {k: np.sqrt(np.mean(np.square(v), axis=0)) for k, v in errors.items()}
     assert ScanMatchSettings().robust_kernel_m == 0.01
     assert rms[None][0] > 0.006 and rms[None][1] > 3e-5, rms
@@ -164,8 +165,7 @@ def test_claimed_yaw_sigma_is_honest_to_within_a_factor_of_two(step):
         source = planar_scan(_points(scene, true, 2 * seed + 1))
         match = match_scans(target, source, init, ScanMatchSettings())
         assert not isinstance(match, str), match
-        E = np.linalg.inv(true) @ match.T_t_s
-        found.append(np.arctan2(E[1, 0], E[0, 0]))
+        found.append(_error(match.T_t_s, true)[2])
         claimed.append(np.sqrt(np.linalg.inv(match.information)[2, 2]))
     ratio = np.sqrt(np.mean(np.square(claimed)) / np.mean(np.square(found)))
     assert 1.0 < ratio < 2.2, ratio

@@ -25,7 +25,7 @@ def test_noise_free_session_is_recovered_to_a_millimetre_on_the_horizontal(fused
     """Without a vertical laser the height is weakly observed here (σ grows to about
     0.2 m over the 10 s), so it is held to its claimed σ; the horizontal, which the laser
     sees, to 2 mm RMS without alignment (0.2 mm; with the scans matched only to the
-    previous keyframe's, 3.2 mm)."""
+    previous keyframe's, 3.1 mm)."""
     metrics, _, out = fused
     ev = metrics["evaluation"]["fused"]
     assert ev["distance_m"] > 15.0
