@@ -127,12 +127,22 @@ class GnssSettings(_Section):
 class HybridSettings(_Section):
     """The hybrid bearing–range factor and camera bearings."""
 
-    bearing_sigma_px: float = Field(3.0, gt=0.0)
-    """Feature position noise in pixels (turned into radians with the focal length).  3 px
-    is measured, not derived: with 2 px the 5-minute corridor benchmark session at
-    640×480 was overconfident in yaw (62 % of poses inside the 95 % NEES bound); 3 px
-    gave 95.7–99.5 % on every session tried, at both camera sizes, for at most 0.016 %
-    of the distance in ATE (README, Fusion)."""
+    bearing_sigma_px: float = Field(7.0, gt=0.0)
+    """Feature position sigma in pixels (turned into radians with the focal length).  Not
+    the tracker's noise (about 1 px RMS against the truth, 0.2 px for most features): the
+    weight of the camera against the IMU in the one direction nothing else holds on a
+    straight drive, the tilt that the IMU trades against its accelerometer bias.  On the
+    noise-free demo session the camera's factors moved the height 52 mm where without
+    them it stayed within 6 mm.  On 19 simulated sessions 7 px against 3 px (with
+    ``smart_outlier_px`` kept at 24 px) gave ATE 444 against 465 mm summed and the seven
+    60 s maps 120 against 133 mm; 2 px had left the 5-minute corridor session
+    overconfident in yaw (README, Fusion)."""
+    smart_outlier_px: float = Field(24.0, gt=0.0)
+    """A camera-only track whose triangulated point misses one of its views by more than
+    this adds nothing (GTSAM's dynamic outlier rejection of the smart factor).  In pixels,
+    not in ``bearing_sigma_px``: it was eight of those (24 px at 3 px), and at 7 px
+    (56 px) the 5-minute urban session without scan matching went 0.42 → 4.2 m with 57 %
+    of its poses inside the 95 % NEES bound; with 24 px it is 0.69 m and 100 %."""
     range_sigma_m: float | None = Field(None, gt=0.0)
     """Range noise; ``None`` = the laser's ``range_sigma`` times ``range_sigma_scale``."""
     range_sigma_scale: float = Field(2.0, gt=0.0)

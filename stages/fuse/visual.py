@@ -59,7 +59,7 @@ class VisualFactors:
         self.smart_params = gtsam.SmartProjectionParams()
         self.smart_params.setDegeneracyMode(gtsam.DegeneracyMode.ZERO_ON_DEGENERACY)
         self.smart_params.setLandmarkDistanceThreshold(200.0)
-        self.smart_params.setDynamicOutlierRejectionThreshold(8.0 * hy.bearing_sigma_px)
+        self.smart_params.setDynamicOutlierRejectionThreshold(hy.smart_outlier_px)
         self.next_landmark = 0
         self.hybrid_per_keyframe: list[int] = []
         self.centres: dict[int, np.ndarray] = {}

@@ -145,18 +145,19 @@ def test_demo_map_accuracy(demo_run: DemoRun, tmp_path: Path) -> None:
     assert fused <= unaligned + 1.5 * sigma
     assert nav["map"]["colored_fraction"] > 0.3
     # The vertical laser's ground factors hold the height: without them the demo map was
-    # 161 mm (16 σ) from the surfaces; with them and the matches to older scans 14.7 mm,
-    # and 14.7-21.8 mm between variants whose 19-session sums differ by 5 % or less (README):
-    # 3 σ guards that. Aligned to the truth (the drift taken out) it is 7.2-7.4 mm; 1.5 σ
-    # guards the map's shape.
+    # 161 mm (16 σ) from the surfaces. With them, the matches to older scans and the camera
+    # weighted at 7 px it is 10.5 mm, and 10.1-14.9 mm under six solver settings that
+    # should not matter (README, "camera bearings weighted at 7 px"). 2 σ guards that
+    # spread, which 1.5 σ would not with any margin. Aligned to the truth (the drift taken
+    # out) it is 7.4 mm; 1.5 σ guards the map's shape.
     assert nav["fusion"]["factors"]["ground"] > 100
-    # The prediction gate refuses along-street ICP misses of the long street (two in the
+    # The prediction gate refuses along-street ICP misses of the long street (three in the
     # demo's run; fused with the true T_CL the one refused was 123 mm off the truth where
     # the IMU predicted to 10 mm), and no more than a few: the other matches agree.
     reasons = json.loads((out / "fuse_metrics.json").read_text())["skip_reasons"]
     gated = reasons.get("scan_matching: ICP correction inconsistent with the IMU prediction", 0)
     assert 1 <= gated <= 5
-    assert fused <= 3 * sigma
+    assert fused <= 2 * sigma
     assert nav["map"]["distance_to_world_aligned"]["mean_m"] <= 1.5 * sigma
 
 
