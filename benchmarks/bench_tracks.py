@@ -15,8 +15,9 @@ Each track is cut into chunks of ``max_track_views`` views, as a smart factor ho
 chunks with fewer than ``min_track_views`` views or under ``min_smart_baseline_m`` of
 camera baseline are left out, as the stage does.  Each chunk's point is triangulated
 with the true poses (GTSAM's ``triangulatePoint3``), and every view is compared with its
-projection.  The figures are the noise and the outliers the camera factors' σ has to
-cover; the README's "camera bearings weighted at 7 px" quotes them.
+projection.  The figures are what the camera factors are given, their noise and their
+outliers; the README's "camera bearings weighted at 7 px" quotes them (that σ is set by
+the 19 sessions, not by these).
 """
 
 from __future__ import annotations

@@ -20,10 +20,11 @@ CAMERA = CameraConfig(
 POINT_W = np.array([25.0, 3.0, 2.0])
 
 
-def _smart_error(miss_px: float, sigma_px: float, outlier_px: float) -> float:
+def _smart_error(miss_px: float, outlier_px: float) -> float:
     """The error, at the true poses, of the smart factor of one track seen from five
-    keyframes 1 m apart, its third view ``miss_px`` off the point's projection."""
-    config = FuseConfig(hybrid={"bearing_sigma_px": sigma_px, "smart_outlier_px": outlier_px})
+    keyframes 1 m apart, its third view ``miss_px`` off the point's projection (feature σ
+    7 px, the default)."""
+    config = FuseConfig(hybrid={"bearing_sigma_px": 7.0, "smart_outlier_px": outlier_px})
     visual = VisualFactors(CAMERA, T_B_C, 0.01, config)
     graph = FusionGraph(keep_full=True)
     track = Track(0, np.zeros(2))
@@ -45,8 +46,8 @@ def test_a_track_that_misses_a_view_by_more_than_smart_outlier_px_adds_nothing()
     that view by more than 24 px): the smart factor ignores it at the default, whatever the
     feature σ.  At 8 σ (56 px for 7 px) such tracks got in, and the 5-minute urban session
     without scan matching drifted 4.2 m (README).  A 10 px miss is still used."""
-    assert _smart_error(0.0, 7.0, 24.0) == pytest.approx(0.0, abs=1e-9)
-    assert _smart_error(10.0, 7.0, 24.0) > 0.5
+    assert _smart_error(0.0, 24.0) == pytest.approx(0.0, abs=1e-9)
+    assert _smart_error(10.0, 24.0) > 0.5
     for miss in (40.0, 60.0):
-        assert _smart_error(miss, 7.0, 24.0) == 0.0
-        assert _smart_error(miss, 7.0, 56.0) > 10.0
+        assert _smart_error(miss, 24.0) == 0.0
+        assert _smart_error(miss, 56.0) > 10.0
