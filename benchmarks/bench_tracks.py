@@ -30,6 +30,7 @@ import numpy as np
 import open3d as o3d
 from hybridnav.datasets.dataset import Dataset
 from hybridnav.datasets.native import open_native
+from hybridnav.datasets.simulate.raycast import cast
 from hybridnav.stages.fuse.config import FuseConfig
 from hybridnav.stages.fuse.tracks import FeatureTracker
 from rich.console import Console
@@ -41,23 +42,24 @@ OUTLIER_PX = (1.0, 3.0, 10.0)
 
 
 def _world(root: Path) -> o3d.t.geometry.RaycastingScene:
-    mesh = o3d.io.read_triangle_mesh(str(root / "groundtruth" / "world.ply"))
+    mesh = o3d.t.io.read_triangle_mesh(str(root / "groundtruth" / "world.ply"))
     scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(mesh))
+    scene.add_triangles(
+        mesh.vertex.positions.to(o3d.core.float32), mesh.triangle.indices.to(o3d.core.uint32)
+    )
     return scene
 
 
 def track(
-    ds: Dataset, root: Path, own_depth: bool, config: FuseConfig
+    ds: Dataset, scene: o3d.t.geometry.RaycastingScene, own_depth: bool, config: FuseConfig
 ) -> tuple[np.ndarray, list[list[tuple[int, np.ndarray]]]]:
     """The true camera poses ``T_W_C`` of the keyframes and every track's views
-    ``(keyframe, pixel)``, KLT started from the true motion."""
+    ``(keyframe, pixel)``, KLT started from the true motion (``scene``: ``world.ply``)."""
     camera = ds.cameras["cam0"]
     K, K_inv, T_B_C = camera.K, np.linalg.inv(camera.K), np.asarray(camera.T_BS)
     stride = max(1, round(config.keyframe_interval_s * camera.rate_hz))
     frames = list(ds.frames("cam0"))[::stride]
     T_W_C = ds.ground_truth.states.poses_at(np.array([f.t_ns for f in frames])) @ T_B_C
-    scene = _world(root)
     tracker = FeatureTracker(camera, config.frontend)
     points: dict[int, np.ndarray] = {}
     views: dict[int, list] = {}
@@ -68,13 +70,12 @@ def track(
             uv = np.array([t.uv for t in tracker.tracks])
             rays = np.column_stack([uv, np.ones(len(uv))]) @ K_inv.T @ prev[:3, :3].T
             rays /= np.linalg.norm(rays, axis=1, keepdims=True)
-            for t, ray in zip(tracker.tracks, rays, strict=True):
-                if t.track_id not in points:
-                    cast = scene.cast_rays(
-                        o3d.core.Tensor(np.array([[*prev[:3, 3], *ray]], np.float32))
-                    )
-                    hit = float(cast["t_hit"].numpy()[0])
-                    points[t.track_id] = prev[:3, 3] + (hit if np.isfinite(hit) else 30.0) * ray
+            new = [j for j, t in enumerate(tracker.tracks) if t.track_id not in points]
+            if new:
+                hits = cast(scene, prev[:3, 3][None], rays[new])
+                reach = np.where(hits.hit, hits.t_hit, 30.0)
+                for j, d in zip(new, reach, strict=True):
+                    points[tracker.tracks[j].track_id] = prev[:3, 3] + d * rays[j]
             p_W = np.array([points[t.track_id] for t in tracker.tracks])
             if not own_depth:
                 depth = np.median((p_W - prev[:3, 3]) @ prev[:3, 2])
@@ -133,11 +134,11 @@ def main() -> int:
     parser.add_argument("--dataset", type=Path, help="a native session with world.ply")
     args = parser.parse_args()
     root = args.dataset or _demo_like_session(args.sessions, "urban", 1)
-    ds, config = open_native(root), FuseConfig()
+    ds, config, scene = open_native(root), FuseConfig(), _world(root)
     table = Table(title=f"feature tracks against the truth: {root.name}")
     rows = {}
     for label, own in (("each point's own depth", True), ("one depth for all", False)):
-        T_W_C, tracks = track(ds, root, own, config)
+        T_W_C, tracks = track(ds, scene, own, config)
         rows[label] = residuals(T_W_C, tracks, config, ds.cameras["cam0"].K)
     table.add_column("KLT started from the true motion and")
     for key in next(iter(rows.values())):
