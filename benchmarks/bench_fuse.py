@@ -1,7 +1,7 @@
 """Fuse stage: accuracy against truth, what each factor type contributes, speed and growth.
 
 Usage: ``.venv/bin/python -m benchmarks.bench_fuse [--sessions DIR] [--quick]
-[--only accuracy,ablation,growth,kitti,backpack,ground]``
+[--only accuracy,ablation,growth,kitti,backpack,ground,seeds]``
 
 * accuracy: simulated 5-minute sessions (``--scene urban`` seed 9001 and
   ``--scene corridor`` seed 9002, default IMU grade and camera, GNSS off) fused with the
@@ -21,6 +21,11 @@ Usage: ``.venv/bin/python -m benchmarks.bench_fuse [--sessions DIR] [--quick]
 * ground: the ground factor off and on, on 60 s sessions simulated with the demo's
   options (vertical laser; urban seeds 1 = the demo's and 7, corridor seed 8): ATE,
   final error, height RMS and the map stage's mean distance to ``world.ply``.
+* seeds: the demo's scenario (its simulation options) over urban seeds 1–7, once with
+  the default IMU (EuRoC's ADIS16448 noise) and once with ``--imu-grade tactical``: the
+  map's mean distance to ``world.ply``, the largest height and heading errors.  How far
+  the demo's own figure (seed 1) is from what the same scenario gives on other draws,
+  and how much of that is the IMU.
 
 Sessions are simulated once into ``--sessions`` (default
 ``/tmp/hybridnav_bench_fuse``) and reused while the simulator's code is unchanged (the
@@ -44,6 +49,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 SEEDS = {"urban": 9001, "corridor": 9002}
 GROWTH_SEED = 9003
@@ -51,6 +57,8 @@ GROWTH_MINUTES = (1, 2, 4, 8, 16)
 ABLATION = ("imu", "hybrid", "bearing", "scan_matching")
 GROUND_SESSIONS = (("urban", 1), ("urban", 7), ("corridor", 8))
 """The demo's session (urban seed 1) and two more simulated with the demo's options."""
+SCENARIO_SEEDS = range(1, 8)
+SCENARIO_IMU_GRADES = ("adis16448", "tactical")
 REAL = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "real"
 
 
@@ -97,12 +105,22 @@ def _session(
     )
 
 
-def _demo_like_session(root: Path, scene: str, seed: int) -> Path:
-    """A 60 s session with the demo's simulation options (both lasers), made on first use."""
+def _demo_like_session(root: Path, scene: str, seed: int, imu_grade: str | None = None) -> Path:
+    """A 60 s session with the demo's simulation options (both lasers), made on first use
+    (``imu_grade`` None: the simulator's default IMU)."""
     from hybridnav.pipeline.cli_demo import NAVIGATION_SIM
 
     options = {**NAVIGATION_SIM, "scene": scene, "seed": seed}
-    return _simulated(root / f"demo_like_{scene}_seed{seed}", **options)
+    if imu_grade is None:
+        return _simulated(root / f"demo_like_{scene}_seed{seed}", **options)
+    return _simulated(
+        root / f"demo_like_{scene}_seed{seed}_{imu_grade}", **options, imu_grade=imu_grade
+    )
+
+
+def _yaw(R: np.ndarray) -> np.ndarray:
+    """Heading of rotation matrices (..., 3, 3), rad."""
+    return np.arctan2(R[..., 1, 0], R[..., 0, 0])
 
 
 def _map_figures(ctx, out: Path) -> dict:
@@ -123,11 +141,16 @@ def _map_figures(ctx, out: Path) -> dict:
     m = json.loads((out / "map_metrics.json").read_text())
     est = np.loadtxt(out / "trajectory_fused.tum")
     t_ns = np.round(est[:, 0] * 1e9).astype(np.int64)
-    dz = est[:, 3] - ctx.dataset.ground_truth.states.poses_at(t_ns)[:, 2, 3]
+    truth = ctx.dataset.ground_truth.states.poses_at(t_ns)
+    dz = est[:, 3] - truth[:, 2, 3]
+    R = Rotation.from_quat(est[:, 4:8]).as_matrix()
+    d_yaw = np.angle(np.exp(1j * (_yaw(R) - _yaw(truth[:, :3, :3]))))
     return {
         "map_mean_m": m["distance_to_world"]["mean_m"],
         "map_aligned_mean_m": m["distance_to_world_aligned"]["mean_m"],
         "height_rms_m": float(np.sqrt(np.mean(dz**2))),
+        "height_max_m": float(np.abs(dz).max()),
+        "heading_max_rad": float(np.abs(d_yaw).max()),
     }
 
 
@@ -315,12 +338,36 @@ def ground(root: Path) -> None:
         )
 
 
+def seeds(root: Path) -> None:
+    """The demo's scenario over seeds and two IMU grades (true T_CL, map uncoloured)."""
+    print("\n-- the demo's scenario over urban seeds 1-7, per IMU grade (true T_CL) --")
+    for grade in SCENARIO_IMU_GRADES:
+        maps = []
+        for seed in SCENARIO_SEEDS:
+            path = _demo_like_session(root, "urban", seed, None if grade == "adis16448" else grade)
+            r = _fuse(path, with_map=True)
+            mp = r["metrics"]["map"]
+            maps.append(mp["map_mean_m"])
+            print(
+                f"{grade:9s} seed {seed}  map {1000 * mp['map_mean_m']:5.1f} mm (aligned "
+                f"{1000 * mp['map_aligned_mean_m']:4.1f})  height max "
+                f"{1000 * mp['height_max_m']:5.0f} mm  heading max "
+                f"{1000 * mp['heading_max_rad']:4.2f} mrad",
+                flush=True,
+            )
+        print(
+            f"{grade:9s} map: median {1000 * np.median(maps):.1f} mm, "
+            f"{sum(m <= 0.015 for m in maps)} of {len(maps)} within 15 mm",
+            flush=True,
+        )
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--child", help=argparse.SUPPRESS)
     parser.add_argument("--sessions", type=Path, default=Path("/tmp/hybridnav_bench_fuse"))
     parser.add_argument("--quick", action="store_true", help="30 s sessions (smoke test)")
-    parser.add_argument("--only", default="accuracy,ablation,growth,kitti,backpack,ground")
+    parser.add_argument("--only", default="accuracy,ablation,growth,kitti,backpack,ground,seeds")
     args = parser.parse_args()
     if args.child:
         _child(json.loads(args.child))
@@ -344,6 +391,8 @@ def main() -> int:
         growth(args.sessions, args.quick)
     if "ground" in parts:
         ground(args.sessions)
+    if "seeds" in parts:
+        seeds(args.sessions)
     return 0
 
 

@@ -148,7 +148,9 @@ def test_demo_map_accuracy(demo_run: DemoRun, tmp_path: Path) -> None:
     # 161 mm (16 σ) from the surfaces. With them, the matches to older scans and the camera
     # weighted at 7 px it is 10.5 mm, and 10.1-14.9 mm under six solver settings that
     # should not matter (README, "camera bearings weighted at 7 px"). 2 σ guards that
-    # spread, which 1.5 σ would not with any margin. Aligned to the truth (the drift taken
+    # spread, which 1.5 σ would not with any margin: the same scenario on other seeds gives
+    # 11.9-88.8 mm, the drift of a tilt and heading nothing observes on a straight drive
+    # (README, "The demo's scenario on other draws"). Aligned to the truth (the drift taken
     # out) it is 7.4 mm; 1.5 σ guards the map's shape.
     assert nav["fusion"]["factors"]["ground"] > 100
     # The prediction gate refuses along-street ICP misses of the long street (three in the
