@@ -37,6 +37,10 @@ class FactorSwitches(_Section):
     and tilt across the scan, which the horizontal laser cannot see (skipped with a note
     when the dataset has no second laser with a ``T_BS``, and per keyframe, counted, when
     too few of its beams point at the ground)."""
+    facades: bool = True
+    """The facades beside the body as both lasers cut them: the vertical laser's line lies
+    in the wall the horizontal laser's line runs along, which measures the roll
+    (``facades.py``; needs the vertical laser of ``ground``)."""
 
 
 class ImuSettings(_Section):
@@ -303,6 +307,33 @@ class GroundSettings(_Section):
     """Huber threshold (in sigmas) of the robust ground noise."""
 
 
+class FacadeSettings(_Section):
+    """Facade lines for the roll (``facades.py``): how a facade is found in each laser."""
+
+    min_lateral_m: float = Field(1.5, gt=0.0)
+    """A facade is at least this far beside the vertical laser."""
+    min_height_m: float = Field(0.8, ge=0.0)
+    """...and its points this far above it: parked cars and people are lower."""
+    max_height_m: float = Field(20.0, gt=0.0)
+    """Points higher than this are not used (sparse, and eaves and balconies)."""
+    band_m: float = Field(0.05, gt=0.0)
+    """Width of the histogram bins of the offset that finds the facade."""
+    inlier_m: float = Field(0.03, gt=0.0)
+    """Points within this of a line are on it (3 range sigmas of the simulated laser)."""
+    min_points: int = Field(30, ge=5)
+    """A line needs this many inliers."""
+    min_span_m: float = Field(3.0, gt=0.0)
+    """...spread over at least this length."""
+    wall_radius_m: float = Field(4.0, gt=0.0)
+    """The horizontal laser's points within this (seen from above) of the vertical cut."""
+    max_plane_tilt_deg: float = Field(30.0, gt=0.0, lt=90.0)
+    """The vertical laser's plane may lean this far from the vertical."""
+    min_sigma_rad: float = Field(0.0005, gt=0.0)
+    """Floor of a line's sigma: walls are not exactly vertical."""
+    huber_k: float = Field(1.345, gt=0.0)
+    """Huber threshold (in sigmas)."""
+
+
 class SolverSettings(_Section):
     """Batch Levenberg–Marquardt and incremental iSAM2."""
 
@@ -360,6 +391,8 @@ class FuseConfig(_Section):
     """Laser scan matching."""
     ground: GroundSettings = GroundSettings()
     """Ground factors from a vertical laser."""
+    facades: FacadeSettings = FacadeSettings()
+    """Facade factors from both lasers."""
     solver: SolverSettings = SolverSettings()
     """Optimisation."""
     max_duration_s: float | None = Field(None, gt=0.0)

@@ -34,6 +34,7 @@ from hybridnav.datasets.records import CameraFrame
 from hybridnav.datasets.sensors import CameraConfig, LaserConfig
 from hybridnav.pipeline.errors import DatasetError
 from hybridnav.stages.fuse.config import FuseConfig
+from hybridnav.stages.fuse.facades import facade_factor, facade_lines
 from hybridnav.stages.fuse.graph import FusionGraph
 from hybridnav.stages.fuse.ground import GroundPlanes, fit_ground_line
 from hybridnav.stages.fuse.laser import DeskewedScan, ScanCursor, deskew
@@ -183,21 +184,38 @@ class SensorFrontend:
         if self.use_camera:
             self._camera(k, t_ns, scan, motion, pose_k, graph, solver)
         if self.ground is not None:
-            self._ground(k, t_ns, motion, pose_k, graph)
+            self._vertical(k, t_ns, motion, pose_k, graph, scan)
         self.previous_pose = pose_k
 
-    def _ground(
-        self, k: int, t_ns: int, motion: MotionModel, pose_k: gtsam.Pose3, graph: FusionGraph
+    def _vertical(
+        self,
+        k: int,
+        t_ns: int,
+        motion: MotionModel,
+        pose_k: gtsam.Pose3,
+        graph: FusionGraph,
+        horizontal: DeskewedScan | None,
     ) -> None:
+        """The vertical laser's factors: the ground line under the body, and the facades
+        it cuts where the horizontal laser's scan sees them too."""
         assert self.ground is not None and self.rig.T_B_G is not None
         cursor, sigma, planes = self.ground
         scan = self._nearest_deskewed(cursor, self.rig.T_B_G, t_ns, motion)
         if scan is None:
             graph.skip("ground", "no ground-laser scan near the keyframe time")
             return
-        line = fit_ground_line(
-            scan.points_L, self.rig.T_B_G, pose_k.rotation().matrix(), sigma, self.config.ground
-        )
+        R_W_B = pose_k.rotation().matrix()
+        if self.config.factors.facades and horizontal is not None:
+            assert self.rig.T_B_L is not None
+            settings = self.config.facades
+            lines = facade_lines(
+                scan.points_L, self.rig.T_B_G, horizontal.points_L, self.rig.T_B_L, R_W_B, settings
+            )
+            for facade in lines:
+                graph.add("facade", facade_factor(X(k), facade, settings.huber_k))
+            if not lines:
+                graph.skip("facade", "no facade seen by both lasers")
+        line = fit_ground_line(scan.points_L, self.rig.T_B_G, R_W_B, sigma, self.config.ground)
         if isinstance(line, str):
             graph.skip("ground", line)
             return

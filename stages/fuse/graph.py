@@ -26,6 +26,7 @@ FACTOR_KINDS = (
     "smart",
     "scan_matching",
     "ground",
+    "facade",
 )
 
 
