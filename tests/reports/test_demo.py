@@ -145,14 +145,18 @@ def test_demo_map_accuracy(demo_run: DemoRun, tmp_path: Path) -> None:
     assert fused <= unaligned + 1.5 * sigma
     assert nav["map"]["colored_fraction"] > 0.3
     # The vertical laser's ground factors hold the height: without them the demo map was
-    # 161 mm (16 σ) from the surfaces. With them, the matches to older scans and the camera
-    # weighted at 7 px it is 10.5 mm, and 10.1-14.9 mm under six solver settings that
-    # should not matter (README, "camera bearings weighted at 7 px"). 2 σ guards that
-    # spread, which 1.5 σ would not with any margin: the same scenario on other seeds gives
-    # 11.9-88.8 mm, the drift of a tilt and heading nothing observes on a straight drive
-    # (README, "The demo's scenario on other draws"). Aligned to the truth (the drift taken
-    # out) it is 7.4 mm; 1.5 σ guards the map's shape.
+    # 161 mm (16 σ) from the surfaces. With them, the matches to older scans, the camera
+    # weighted at 7 px and the facade factors it is 10.7 mm (10.1-14.9 mm under six solver
+    # settings that should not matter before the facades: README, "camera bearings
+    # weighted at 7 px"). 2 σ guards that spread, which 1.5 σ would not with any margin:
+    # the same scenario on other seeds gives 12.6-89.1 mm, the drift of a pitch and a
+    # heading nothing observes on a straight drive (README, "The demo's scenario on other
+    # draws"). Aligned to the truth (the drift taken out) it is 7.1 mm; 1.5 σ guards the
+    # map's shape.
     assert nav["fusion"]["factors"]["ground"] > 100
+    # Both lasers see the facades of the demo's streets at most keyframes (198 factors
+    # over 120 keyframes): the roll is measured.
+    assert nav["fusion"]["factors"]["facade"] > 100
     # The prediction gate refuses along-street ICP misses of the long street (three in the
     # demo's run; fused with the true T_CL the one refused was 123 mm off the truth where
     # the IMU predicted to 10 mm), and no more than a few: the other matches agree.
