@@ -28,8 +28,11 @@ import cv2
 import gtsam
 import numpy as np
 from hybridnav.stages.fuse.config import FacadeSettings
+from hybridnav.stages.fuse.ground import UP, fit_line_2d
 
-UP = np.array([0.0, 0.0, 1.0])
+MAX_LINE_TILT_DEG = 10.0
+"""A facade's vertical cut within this of the vertical, its horizontal one of the horizontal
+(by the predicted attitude): anything else is not a wall beside the body."""
 
 
 @dataclass(frozen=True)
@@ -41,11 +44,6 @@ class FacadeLine:
     v_B: np.ndarray
     """Unit direction of the horizontal laser's line on the same facade."""
     sigma_rad: float
-
-
-def _line(points: np.ndarray, dist: int) -> tuple[np.ndarray, np.ndarray]:
-    vx, vy, x0, y0 = cv2.fitLine(points.astype(np.float32), dist, 0, 0.001, 0.001).ravel()
-    return np.array([x0, y0], float), np.array([vx, vy], float)
 
 
 def _vertical_lines(
@@ -78,14 +76,15 @@ def _vertical_lines(
         near = xy[keep][np.abs(ws - centre) < s.band_m]
         if near.shape[0] < s.min_points:
             continue
-        p0, d = _line(near, cv2.DIST_HUBER)
+        p0, d = fit_line_2d(near, cv2.DIST_HUBER)
         off = (near - p0) @ np.array([-d[1], d[0]])
         inliers = near[np.abs(off) < s.inlier_m]
         if inliers.shape[0] < s.min_points:
             continue
-        c, d = _line(inliers, cv2.DIST_L2)
+        c, d = fit_line_2d(inliers, cv2.DIST_L2)
         along = (inliers - c) @ d
-        if np.ptp(along) < s.min_span_m or abs(d @ up_plane) < math.cos(math.radians(10.0)):
+        upright = abs(d @ up_plane) >= math.cos(math.radians(MAX_LINE_TILT_DEG))
+        if np.ptp(along) < s.min_span_m or not upright:
             continue
         resid = (inliers - c) @ np.array([-d[1], d[0]])
         sigma = float(np.sqrt(resid @ resid / max(inliers.shape[0] - 2, 1)))
@@ -140,7 +139,7 @@ def facade_lines(
     out = []
     for u_B, c_B, sigma in _vertical_lines(points_G, T_B_G, up_B, settings):
         v_B = _horizontal_direction(points_B, c_B, up_B, settings)
-        if v_B is not None and abs(v_B @ up_B) < math.sin(math.radians(10.0)):
+        if v_B is not None and abs(v_B @ up_B) < math.sin(math.radians(MAX_LINE_TILT_DEG)):
             out.append(FacadeLine(u_B, v_B, sigma))
     return out
 

@@ -51,7 +51,8 @@ class GroundLine:
     inliers: int
 
 
-def _fit(points: np.ndarray, dist: int) -> tuple[np.ndarray, np.ndarray]:
+def fit_line_2d(points: np.ndarray, dist: int) -> tuple[np.ndarray, np.ndarray]:
+    """A point on and the unit direction of OpenCV's ``fitLine`` through 2D points."""
     vx, vy, x0, y0 = cv2.fitLine(points.astype(np.float32), dist, 0, 0.001, 0.001).ravel()
     return np.array([x0, y0], float), np.array([vx, vy], float)
 
@@ -77,12 +78,12 @@ def fit_ground_line(
     flat = points_L[cos_down > math.cos(math.radians(settings.cone_deg)), :2]
     if len(flat) < settings.min_points:
         return f"fewer than {settings.min_points} beams point at the ground"
-    p0, v = _fit(flat, cv2.DIST_HUBER)
+    p0, v = fit_line_2d(flat, cv2.DIST_HUBER)
     offset = (flat - p0) @ np.array([-v[1], v[0]])
     inliers = flat[np.abs(offset) < settings.inlier_sigmas * range_sigma]
     if len(inliers) < settings.min_points:
         return f"only {len(inliers)} ground beams on one line"
-    centroid, v = _fit(inliers, cv2.DIST_L2)
+    centroid, v = fit_line_2d(inliers, cv2.DIST_L2)
     along = (inliers - centroid) @ v
     if np.ptp(along) < settings.min_span_m:
         return f"ground line shorter than {settings.min_span_m:g} m"
