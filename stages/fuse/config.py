@@ -318,8 +318,9 @@ class FacadeSettings(_Section):
     """Points higher than this are not used (sparse, and eaves and balconies)."""
     band_m: float = Field(0.05, gt=0.0)
     """Width of the histogram bins of the offset that finds the facade."""
-    inlier_m: float = Field(0.03, gt=0.0)
-    """Points within this of a line are on it (3 range sigmas of the simulated laser)."""
+    inlier_sigmas: float = Field(3.0, gt=0.0)
+    """Points within this many range sigmas (the larger of the two lasers') of a line are
+    on it."""
     min_points: int = Field(30, ge=5)
     """A line needs this many inliers."""
     min_span_m: float = Field(3.0, gt=0.0)

@@ -47,7 +47,7 @@ class FacadeLine:
 
 
 def _vertical_lines(
-    points_G: np.ndarray, T_B_G: np.ndarray, up_B: np.ndarray, s: FacadeSettings
+    points_G: np.ndarray, T_B_G: np.ndarray, up_B: np.ndarray, band: float, s: FacadeSettings
 ) -> list[tuple[np.ndarray, np.ndarray, float]]:
     """The facade lines of a vertical scan: ``(u_B, centroid_B, sigma)`` for each side.
 
@@ -78,7 +78,7 @@ def _vertical_lines(
             continue
         p0, d = fit_line_2d(near, cv2.DIST_HUBER)
         off = (near - p0) @ np.array([-d[1], d[0]])
-        inliers = near[np.abs(off) < s.inlier_m]
+        inliers = near[np.abs(off) < band]
         if inliers.shape[0] < s.min_points:
             continue
         c, d = fit_line_2d(inliers, cv2.DIST_L2)
@@ -96,13 +96,13 @@ def _vertical_lines(
 
 
 def _horizontal_direction(
-    points_B: np.ndarray, centre_B: np.ndarray, up_B: np.ndarray, s: FacadeSettings
+    points_B: np.ndarray, centre_B: np.ndarray, up_B: np.ndarray, band: float, s: FacadeSettings
 ) -> np.ndarray | None:
     """The horizontal laser's line on the facade the vertical laser cut at ``centre_B``, as
     a unit direction in the body frame; None when it sees no straight facade there.
 
     Seen from above, the facade's line passes through the vertical cut's foot, so the
-    direction is the one through that foot with the most points within ``inlier_m`` of
+    direction is the one through that foot with the most points within ``band`` of
     it (parked cars in front of the facade are off that line)."""
     flat = points_B - np.outer(points_B @ up_B, up_B)
     foot = centre_B - (centre_B @ up_B) * up_B
@@ -114,7 +114,7 @@ def _horizontal_direction(
     rel, near = rel[keep], points_B[keep]
     candidates = rel / np.linalg.norm(rel, axis=1, keepdims=True)
     off = np.linalg.norm(np.cross(rel[None, :, :], candidates[:, None, :]), axis=2)
-    inliers = off[np.argmax((off < s.inlier_m).sum(axis=1))] < s.inlier_m
+    inliers = off[np.argmax((off < band).sum(axis=1))] < band
     if inliers.sum() < s.min_points:
         return None
     line = near[inliers]
@@ -131,14 +131,17 @@ def facade_lines(
     points_L: np.ndarray,
     T_B_L: np.ndarray,
     R_W_B: np.ndarray,
+    range_sigma: float,
     settings: FacadeSettings,
 ) -> list[FacadeLine]:
-    """The facades both lasers cut at a keyframe (de-skewed scans, predicted attitude)."""
+    """The facades both lasers cut at a keyframe (de-skewed scans, predicted attitude;
+    ``range_sigma`` the larger of the two lasers')."""
     up_B = R_W_B.T @ UP
     points_B = points_L @ T_B_L[:3, :3].T + T_B_L[:3, 3]
+    band = settings.inlier_sigmas * range_sigma
     out = []
-    for u_B, c_B, sigma in _vertical_lines(points_G, T_B_G, up_B, settings):
-        v_B = _horizontal_direction(points_B, c_B, up_B, settings)
+    for u_B, c_B, sigma in _vertical_lines(points_G, T_B_G, up_B, band, settings):
+        v_B = _horizontal_direction(points_B, c_B, up_B, band, settings)
         if v_B is not None and abs(v_B @ up_B) < math.sin(math.radians(MAX_LINE_TILT_DEG)):
             out.append(FacadeLine(u_B, v_B, sigma))
     return out

@@ -208,8 +208,15 @@ class SensorFrontend:
         if self.config.factors.facades and horizontal is not None:
             assert self.rig.T_B_L is not None
             settings = self.config.facades
+            assert self.rig.laser is not None
             lines = facade_lines(
-                scan.points_L, self.rig.T_B_G, horizontal.points_L, self.rig.T_B_L, R_W_B, settings
+                scan.points_L,
+                self.rig.T_B_G,
+                horizontal.points_L,
+                self.rig.T_B_L,
+                R_W_B,
+                max(sigma, self.rig.laser.range_sigma),
+                settings,
             )
             for facade in lines:
                 graph.add("facade", facade_factor(X(k), facade, settings.huber_k))

@@ -56,7 +56,7 @@ def lines_at(T_W_B: np.ndarray, noise: float = 0.0, seed: int = 0):
     rng = np.random.default_rng(seed)
     points_G = scan(T_W_B @ T_B_G, noise, rng)
     points_L = scan(T_W_B @ T_B_L, noise, rng)
-    return facade_lines(points_G, T_B_G, points_L, T_B_L, T_W_B[:3, :3], FacadeSettings())
+    return facade_lines(points_G, T_B_G, points_L, T_B_L, T_W_B[:3, :3], 0.01, FacadeSettings())
 
 
 def test_both_facades_are_found_and_lie_in_their_walls() -> None:
