@@ -24,11 +24,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import cv2
 import gtsam
 import numpy as np
 from hybridnav.stages.fuse.config import FacadeSettings
-from hybridnav.stages.fuse.ground import UP, fit_line_2d
+from hybridnav.stages.fuse.ground import UP, robust_line_2d
 
 MAX_LINE_TILT_DEG = 10.0
 """A facade's vertical cut within this of the vertical, its horizontal one of the horizontal
@@ -76,22 +75,16 @@ def _vertical_lines(
         near = xy[keep][np.abs(ws - centre) < s.band_m]
         if near.shape[0] < s.min_points:
             continue
-        p0, d = fit_line_2d(near, cv2.DIST_HUBER)
-        off = (near - p0) @ np.array([-d[1], d[0]])
-        inliers = near[np.abs(off) < band]
-        if inliers.shape[0] < s.min_points:
+        line = robust_line_2d(near, band, s.min_points)
+        if isinstance(line, int):
             continue
-        c, d = fit_line_2d(inliers, cv2.DIST_L2)
-        along = (inliers - c) @ d
+        c, d = line.centroid, line.direction
         upright = abs(d @ up_plane) >= math.cos(math.radians(MAX_LINE_TILT_DEG))
-        if np.ptp(along) < s.min_span_m or not upright:
+        if line.span < s.min_span_m or not upright:
             continue
-        resid = (inliers - c) @ np.array([-d[1], d[0]])
-        sigma = float(np.sqrt(resid @ resid / max(inliers.shape[0] - 2, 1)))
-        sigma_rad = sigma / (math.sqrt(inliers.shape[0]) * float(np.std(along)))
         u_B = R @ np.array([d[0], d[1], 0.0])
         c_B = R @ np.array([c[0], c[1], 0.0]) + T_B_G[:3, 3]
-        lines.append((u_B, c_B, max(sigma_rad, s.min_sigma_rad)))
+        lines.append((u_B, c_B, max(line.sigma_angle, s.min_sigma_rad)))
     return lines
 
 

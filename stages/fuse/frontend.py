@@ -206,9 +206,8 @@ class SensorFrontend:
             return
         R_W_B = pose_k.rotation().matrix()
         if self.config.factors.facades and horizontal is not None:
-            assert self.rig.T_B_L is not None
+            assert self.rig.T_B_L is not None and self.rig.laser is not None
             settings = self.config.facades
-            assert self.rig.laser is not None
             lines = facade_lines(
                 scan.points_L,
                 self.rig.T_B_G,

@@ -51,10 +51,48 @@ class GroundLine:
     inliers: int
 
 
-def fit_line_2d(points: np.ndarray, dist: int) -> tuple[np.ndarray, np.ndarray]:
-    """A point on and the unit direction of OpenCV's ``fitLine`` through 2D points."""
+def _fit(points: np.ndarray, dist: int) -> tuple[np.ndarray, np.ndarray]:
     vx, vy, x0, y0 = cv2.fitLine(points.astype(np.float32), dist, 0, 0.001, 0.001).ravel()
     return np.array([x0, y0], float), np.array([vx, vy], float)
+
+
+@dataclass(frozen=True)
+class Line2D:
+    """A line fitted to the inliers of 2D points, with the least-squares sigmas of its
+    offset and direction (uncorrelated at the centroid)."""
+
+    centroid: np.ndarray
+    direction: np.ndarray
+    inliers: int
+    span: float
+    """Extent of the inliers along the line."""
+    sigma_offset: float
+    """``σ/√N``, σ the residual RMS across the line."""
+    sigma_angle: float
+    """``σ/(√N·s)``, s the inliers' RMS spread along the line."""
+
+
+def robust_line_2d(points: np.ndarray, band: float, min_points: int) -> Line2D | int:
+    """OpenCV's ``fitLine`` with a Huber loss, then least squares on the points within
+    ``band`` of it; the number of those points instead when fewer than ``min_points``."""
+    p0, v = _fit(points, cv2.DIST_HUBER)
+    offset = (points - p0) @ np.array([-v[1], v[0]])
+    inliers = points[np.abs(offset) < band]
+    if len(inliers) < min_points:
+        return len(inliers)
+    centroid, v = _fit(inliers, cv2.DIST_L2)
+    along = (inliers - centroid) @ v
+    across = (inliers - centroid) @ np.array([-v[1], v[0]])
+    sigma = float(np.sqrt(across @ across / max(len(inliers) - 2, 1)))
+    root_n = math.sqrt(len(inliers))
+    return Line2D(
+        centroid=centroid,
+        direction=v,
+        inliers=len(inliers),
+        span=float(np.ptp(along)),
+        sigma_offset=sigma / root_n,
+        sigma_angle=sigma / (root_n * float(np.std(along))),
+    )
 
 
 def fit_ground_line(
@@ -78,28 +116,22 @@ def fit_ground_line(
     flat = points_L[cos_down > math.cos(math.radians(settings.cone_deg)), :2]
     if len(flat) < settings.min_points:
         return f"fewer than {settings.min_points} beams point at the ground"
-    p0, v = fit_line_2d(flat, cv2.DIST_HUBER)
-    offset = (flat - p0) @ np.array([-v[1], v[0]])
-    inliers = flat[np.abs(offset) < settings.inlier_sigmas * range_sigma]
-    if len(inliers) < settings.min_points:
-        return f"only {len(inliers)} ground beams on one line"
-    centroid, v = fit_line_2d(inliers, cv2.DIST_L2)
-    along = (inliers - centroid) @ v
-    if np.ptp(along) < settings.min_span_m:
+    line = robust_line_2d(flat, settings.inlier_sigmas * range_sigma, settings.min_points)
+    if isinstance(line, int):
+        return f"only {line} ground beams on one line"
+    if line.span < settings.min_span_m:
         return f"ground line shorter than {settings.min_span_m:g} m"
-    across = (inliers - centroid) @ np.array([-v[1], v[0]])
-    sigma = float(np.sqrt(across @ across / max(len(inliers) - 2, 1)))
-    root_n = math.sqrt(len(inliers))
+    c, v = line.centroid, line.direction
     u_B = T_B_L[:3, :3] @ np.array([v[0], v[1], 0.0])
     tilt = math.degrees(math.asin(min(abs(float(u_B @ down_B)), 1.0)))
     if tilt > settings.max_tilt_deg:
         return f"line tilted {tilt:.0f}° from the horizontal: not ground"
     return GroundLine(
-        centroid_B=T_B_L[:3, :3] @ np.array([centroid[0], centroid[1], 0.0]) + T_B_L[:3, 3],
+        centroid_B=T_B_L[:3, :3] @ np.array([c[0], c[1], 0.0]) + T_B_L[:3, 3],
         direction_B=u_B,
-        sigma_m=max(sigma / root_n, settings.min_sigma_m),
-        sigma_rad=max(sigma / (root_n * float(np.std(along))), settings.min_sigma_rad),
-        inliers=len(inliers),
+        sigma_m=max(line.sigma_offset, settings.min_sigma_m),
+        sigma_rad=max(line.sigma_angle, settings.min_sigma_rad),
+        inliers=line.inliers,
     )
 
 
