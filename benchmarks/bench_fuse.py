@@ -111,11 +111,11 @@ def _demo_like_session(root: Path, scene: str, seed: int, imu_grade: str | None 
     from hybridnav.pipeline.cli_demo import NAVIGATION_SIM
 
     options = {**NAVIGATION_SIM, "scene": scene, "seed": seed}
-    if imu_grade is None:
-        return _simulated(root / f"demo_like_{scene}_seed{seed}", **options)
-    return _simulated(
-        root / f"demo_like_{scene}_seed{seed}_{imu_grade}", **options, imu_grade=imu_grade
-    )
+    name = f"demo_like_{scene}_seed{seed}"
+    if imu_grade is not None:
+        options["imu_grade"] = imu_grade
+        name += f"_{imu_grade}"
+    return _simulated(root / name, **options)
 
 
 def _yaw(R: np.ndarray) -> np.ndarray:
