@@ -140,21 +140,39 @@ def facade_lines(
     return out
 
 
-def facade_residual(R_W_B: np.ndarray, line: FacadeLine) -> float:
-    """``n_W · (R_W_B u_B)``: how far the vertical cut leaves the facade, rad."""
-    v = R_W_B @ line.v_B
+def facade_residual(
+    R_W_B: gtsam.Rot3, line: FacadeLine, jacobian: bool = False
+) -> tuple[float, np.ndarray | None]:
+    """``(e, H)``: ``e = n_W · (R_W_B u_B)``, how far the vertical cut leaves the facade
+    (rad), and only if asked its 1×6 Jacobian in GTSAM's Pose3 tangent (rotation first;
+    the translation does not enter).
+
+    ``Rot3.rotate`` gives ``d(R x)/dδ`` for both lines; the normal ``n = z × w``,
+    ``w = v_h/|v_h|`` the horizontal part of ``R v_B`` made unit, moves by
+    ``z × (I − w wᵀ) d(v_h) / |v_h|``.
+    """
+    if not jacobian:
+        u, v = R_W_B.rotate(line.u_B), R_W_B.rotate(line.v_B)
+    else:
+        H_u, H_v = np.zeros((3, 3), order="F"), np.zeros((3, 3), order="F")
+        u = R_W_B.rotate(line.u_B, H_u, np.zeros((3, 3), order="F"))
+        v = R_W_B.rotate(line.v_B, H_v, np.zeros((3, 3), order="F"))
     v_h = v - (v @ UP) * UP
-    n = np.cross(UP, v_h / np.linalg.norm(v_h))
-    return float(n @ (R_W_B @ line.u_B))
-
-
-STEP = 1e-6
-"""Rotation step of the central differences (rad)."""
+    length = float(np.linalg.norm(v_h))
+    w = v_h / length
+    n = np.cross(UP, w)
+    e = float(n @ u)
+    if not jacobian:
+        return e, None
+    d_vh = H_v - np.outer(UP, UP @ H_v)
+    d_n = np.cross(UP, d_vh - np.outer(w, w @ d_vh), axis=0) / length
+    H = np.zeros((1, 6))
+    H[0, :3] = u @ d_n + n @ H_u
+    return e, H
 
 
 def facade_factor(pose_key: int, line: FacadeLine, huber_k: float) -> gtsam.CustomFactor:
-    """A robust CustomFactor on T_W_B for one facade line; its Jacobian by central
-    differences on the rotation (the translation does not enter)."""
+    """A robust CustomFactor on T_W_B for one facade line."""
     noise = gtsam.noiseModel.Robust.Create(
         gtsam.noiseModel.mEstimator.Huber.Create(huber_k),
         gtsam.noiseModel.Isotropic.Sigma(1, line.sigma_rad),
@@ -162,15 +180,8 @@ def facade_factor(pose_key: int, line: FacadeLine, huber_k: float) -> gtsam.Cust
 
     def error(_: gtsam.CustomFactor, values: gtsam.Values, H: list | None) -> np.ndarray:
         R = values.atPose3(pose_key).rotation()
-        e = facade_residual(R.matrix(), line)
+        e, J = facade_residual(R, line, jacobian=H is not None)
         if H is not None:
-            J = np.zeros((1, 6))
-            for i in range(3):
-                step = np.zeros(3)
-                step[i] = STEP
-                plus = facade_residual(R.retract(step).matrix(), line)
-                minus = facade_residual(R.retract(-step).matrix(), line)
-                J[0, i] = (plus - minus) / (2 * STEP)
             H[0] = J
         return np.array([e])
 

@@ -146,13 +146,14 @@ def test_demo_map_accuracy(demo_run: DemoRun, tmp_path: Path) -> None:
     assert nav["map"]["colored_fraction"] > 0.3
     # The vertical laser's ground factors hold the height: without them the demo map was
     # 161 mm (16 σ) from the surfaces. With them, the matches to older scans, the camera
-    # weighted at 7 px and the facade factors it is 10.7 mm (10.1-14.9 mm under six solver
-    # settings that should not matter before the facades: README, "camera bearings
-    # weighted at 7 px"). 2 σ guards that spread, which 1.5 σ would not with any margin:
-    # the same scenario on other seeds gives 12.6-89.1 mm, the drift of a pitch and a
-    # heading nothing observes on a straight drive (README, "The demo's scenario on other
-    # draws"). Aligned to the truth (the drift taken out) it is 7.1 mm; 1.5 σ guards the
-    # map's shape.
+    # weighted at 7 px and the facade factors it is 10.7 mm, the same to the bit with one
+    # or two threads (10.1-14.9 mm under six solver settings that should not matter,
+    # before the facades: README, "camera bearings weighted at 7 px"). This bound is the
+    # issue's (1.5 σ on the demo session); it is not a bound on the method: the same
+    # scenario on other seeds gives 12.6-89.1 mm, median 16.0 mm, the drift of a pitch
+    # and a heading nothing observes on a straight drive (README, "The demo's scenario
+    # on other draws"). Aligned to the truth (the drift taken out) it is 7.1 mm: 1.5 σ
+    # guards the map's shape.
     assert nav["fusion"]["factors"]["ground"] > 100
     # Both lasers see the facades of the demo's streets at most keyframes (198 factors
     # over 120 keyframes): the roll is measured.
@@ -163,7 +164,7 @@ def test_demo_map_accuracy(demo_run: DemoRun, tmp_path: Path) -> None:
     reasons = json.loads((out / "fuse_metrics.json").read_text())["skip_reasons"]
     gated = reasons.get("scan_matching: ICP correction inconsistent with the IMU prediction", 0)
     assert 1 <= gated <= 5
-    assert fused <= 2 * sigma
+    assert fused <= 1.5 * sigma
     assert nav["map"]["distance_to_world_aligned"]["mean_m"] <= 1.5 * sigma
 
 

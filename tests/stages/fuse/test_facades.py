@@ -1,5 +1,5 @@
-"""Facade lines for the roll: found in both lasers' scans of two walls, and the residual that
-sees the roll and neither the pitch nor the yaw."""
+"""Facade lines for the roll: found in both lasers' scans of two walls, the residual that
+sees the roll and neither the pitch nor the yaw, and its Jacobian."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ import gtsam
 import numpy as np
 import pytest
 from gtsam.symbol_shorthand import X
+from gtsam.utils.numerical_derivative import numericalDerivative11
 from hybridnav.stages.fuse.config import FacadeSettings
 from hybridnav.stages.fuse.facades import facade_factor, facade_lines, facade_residual
 from scipy.spatial.transform import Rotation
@@ -59,12 +60,16 @@ def lines_at(T_W_B: np.ndarray, noise: float = 0.0, seed: int = 0):
     return facade_lines(points_G, T_B_G, points_L, T_B_L, T_W_B[:3, :3], 0.01, FacadeSettings())
 
 
+def residual(R_W_B: np.ndarray, line) -> float:
+    return facade_residual(gtsam.Rot3(R_W_B), line)[0]
+
+
 def test_both_facades_are_found_and_lie_in_their_walls() -> None:
     T = pose(roll=0.01, pitch=-0.02, yaw=0.3)
     lines = lines_at(T)
     assert len(lines) == 2
     for line in lines:
-        assert abs(facade_residual(T[:3, :3], line)) < 1e-6
+        assert abs(residual(T[:3, :3], line)) < 1e-6
         # the horizontal line runs along the wall (the car's side is off it)
         v_W = T[:3, :3] @ line.v_B
         assert abs(v_W[1]) < 1e-3
@@ -77,11 +82,28 @@ def test_the_residual_sees_the_roll_only(axis: str) -> None:
     T = pose(yaw=0.0)
     lines = lines_at(T)
     turn = Rotation.from_rotvec(1e-3 * np.eye(3)["xyz".index(axis)]).as_matrix()
-    e = [facade_residual(T[:3, :3] @ turn, line) for line in lines]
+    e = [residual(T[:3, :3] @ turn, line) for line in lines]
     if axis == "x":
         assert all(abs(abs(v) - 1e-3) < 2e-5 for v in e)
     else:
         assert all(abs(v) < 2e-5 for v in e)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_jacobian_matches_numerical_derivatives(seed: int) -> None:
+    """The analytic 1×6 Jacobian against GTSAM's numerical one on the Pose3 tangent, at
+    attitudes away from the lines' own (the linearisation point of a solve)."""
+    rng = np.random.default_rng(seed)
+    lines = lines_at(pose(roll=0.01, pitch=-0.02, yaw=0.3), noise=0.01, seed=seed)
+    T = gtsam.Pose3(gtsam.Rot3.Ypr(*rng.uniform(-0.3, 0.3, 3)), rng.normal(size=3))
+    for line in lines:
+        _, H = facade_residual(T.rotation(), line, jacobian=True)
+
+        def e(x: gtsam.Pose3, line=line) -> np.ndarray:
+            return np.array([facade_residual(x.rotation(), line)[0]])
+
+        np.testing.assert_allclose(H, numericalDerivative11(e, T), atol=1e-8)
+        assert np.all(H[0, 3:] == 0.0)
 
 
 def test_noisy_lines_claim_about_their_error() -> None:
@@ -91,7 +113,7 @@ def test_noisy_lines_claim_about_their_error() -> None:
     errors, sigmas = [], []
     for seed in range(10):
         for line in lines_at(T, noise=0.01, seed=seed):
-            errors.append(facade_residual(T[:3, :3], line))
+            errors.append(residual(T[:3, :3], line))
             sigmas.append(line.sigma_rad)
     z = np.array(errors) / np.array(sigmas)
     assert len(z) >= 18
