@@ -2,7 +2,9 @@
 
 Usage: ``.venv/bin/python -m benchmarks.compare_configs [--sessions DIR]
 [--only NAME,...] CONFIG [CONFIG ...]``, each ``CONFIG`` a JSON ``fuse:`` override
-(``'{}'`` is the defaults, ``'{"facades": {"min_span_m": 0.8}}'`` one change).
+(``'{}'`` is the defaults, ``'{"facades": {"min_span_m": 0.8}}'`` one change); ``--only``
+takes other ``scene:seed:kind`` names too (``urban:5:map,urban:6:map``: the rest of
+``bench_fuse --only seeds``).
 
 A decision made on one session follows its draw (README, Fusion, "The demo's
 scenario on other draws"), so a change is judged on all of these, fused with the true
@@ -25,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -38,6 +41,7 @@ SESSIONS = (
     *(f"urban:{s}:fuse" for s in range(11, 21)),
 )
 """``scene:seed:kind``; kind ``map`` (60 s, mapped), ``long`` (300 s) or ``fuse`` (60 s)."""
+NAME = re.compile(r"(urban|corridor):\d+:(map|long|fuse)")
 
 
 def _path(root: Path, name: str) -> Path:
@@ -51,12 +55,16 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("configs", nargs="+", type=json.loads, metavar="CONFIG")
     parser.add_argument("--sessions", type=Path, default=Path("/tmp/hybridnav_bench_fuse"))
-    parser.add_argument("--only", help="comma-separated subset of " + ",".join(SESSIONS))
+    parser.add_argument(
+        "--only",
+        help="comma-separated scene:seed:kind names instead of the 19 (any seed: "
+        "urban:5:map is seed 5 with the demo's options, mapped)",
+    )
     args = parser.parse_args()
     names = args.only.split(",") if args.only else list(SESSIONS)
-    unknown = sorted(set(names) - set(SESSIONS))
-    if unknown:
-        parser.error(f"unknown session(s) {', '.join(unknown)}")
+    malformed = [n for n in names if not NAME.fullmatch(n)]
+    if malformed:
+        parser.error(f"not scene:seed:kind: {', '.join(malformed)}")
     args.sessions.mkdir(parents=True, exist_ok=True)
     sums = [{"ate": 0.0, "unaligned": 0.0, "map": 0.0, "nees_min": 1.0} for _ in args.configs]
     for name in names:
