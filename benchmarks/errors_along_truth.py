@@ -17,12 +17,11 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from hybridnav.datasets.native import open_native
 from scipy.spatial.transform import Rotation
 
 
 def main() -> int:
-    from hybridnav.datasets.native import open_native
-
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("out", type=Path)
     parser.add_argument("dataset", type=Path)

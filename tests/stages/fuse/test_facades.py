@@ -9,7 +9,12 @@ import pytest
 from gtsam.symbol_shorthand import X
 from gtsam.utils.numerical_derivative import numericalDerivative11
 from hybridnav.stages.fuse.config import FacadeSettings
-from hybridnav.stages.fuse.facades import facade_factor, facade_lines, facade_residual
+from hybridnav.stages.fuse.facades import (
+    FacadeLine,
+    facade_factor,
+    facade_lines,
+    facade_residual,
+)
 from scipy.spatial.transform import Rotation
 
 T_B_G = np.eye(4)
@@ -60,7 +65,7 @@ def lines_at(T_W_B: np.ndarray, noise: float = 0.0, seed: int = 0):
     return facade_lines(points_G, T_B_G, points_L, T_B_L, T_W_B[:3, :3], 0.01, FacadeSettings())
 
 
-def residual(R_W_B: np.ndarray, line) -> float:
+def residual(R_W_B: np.ndarray, line: FacadeLine) -> float:
     return facade_residual(gtsam.Rot3(R_W_B), line)[0]
 
 
@@ -99,7 +104,7 @@ def test_the_jacobian_matches_numerical_derivatives(seed: int) -> None:
     for line in lines:
         _, H = facade_residual(T.rotation(), line, jacobian=True)
 
-        def e(x: gtsam.Pose3, line=line) -> np.ndarray:
+        def e(x: gtsam.Pose3, line: FacadeLine = line) -> np.ndarray:
             return np.array([facade_residual(x.rotation(), line)[0]])
 
         np.testing.assert_allclose(H, numericalDerivative11(e, T), atol=1e-8)
