@@ -20,6 +20,8 @@ import numpy as np
 from hybridnav.datasets.native import open_native
 from scipy.spatial.transform import Rotation
 
+from benchmarks.bench_fuse import _yaw
+
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
@@ -37,7 +39,7 @@ def main() -> int:
     left = np.column_stack([-forward[:, 1], forward[:, 0], np.zeros(len(forward))])
     R_est = Rotation.from_quat(est[:, 4:8])
     d_rot = (Rotation.from_matrix(truth[:, :3, :3]).inv() * R_est).as_rotvec()
-    heading = np.degrees(np.arctan2(truth[:, 1, 0], truth[:, 0, 0]))
+    heading = np.degrees(_yaw(truth[:, :3, :3]))
     steps = np.linalg.norm(np.diff(truth[:, :3, 3], axis=0), axis=1) / (np.diff(t_ns) * 1e-9)
     speed = np.r_[0.0, steps]
     s = (t_ns - t_ns[0]) * 1e-9

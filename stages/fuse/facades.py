@@ -67,10 +67,7 @@ def _vertical_lines(
         if keep.sum() < s.min_points:
             continue
         ws = w[keep]
-        bins = np.arange(ws.min(), ws.max() + 2 * s.band_m, s.band_m)
-        if bins.size < 2:
-            continue
-        counts, edges = np.histogram(ws, bins=bins)
+        counts, edges = np.histogram(ws, np.arange(ws.min(), ws.max() + 2 * s.band_m, s.band_m))
         centre = edges[np.argmax(counts)] + 0.5 * s.band_m
         near = xy[keep][np.abs(ws - centre) < s.band_m]
         if near.shape[0] < s.min_points:
