@@ -13,7 +13,7 @@ from pathlib import Path
 from setuptools import find_packages, setup
 
 ROOT = Path(__file__).resolve().parent
-FOLDERS = ("pipeline", "datasets", "stages", "reports")
+FOLDERS = ("pipeline", "datasets", "stages", "reports", "benchmarks")
 
 packages = []
 for folder in FOLDERS:

@@ -1,1 +1,1 @@
-"""Benchmarks: ``bench_<area>.py`` modules, each runnable alone; ``python -m benchmarks`` all."""
+"""Benchmarks: ``bench_<area>.py`` modules, each runnable alone; ``python -m hybridnav.benchmarks`` all."""

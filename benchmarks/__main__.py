@@ -1,6 +1,6 @@
-"""Run every benchmark: ``.venv/bin/python -m benchmarks [-k TEXT] [--list]`` from the repo root.
+"""Run every benchmark: ``.venv/bin/python -m hybridnav.benchmarks [-k TEXT] [--list]`` from the repo root.
 
-Each ``benchmarks/bench_*.py`` runs as its own ``python -m benchmarks.<name>``
+Each ``benchmarks/bench_*.py`` runs as its own ``python -m hybridnav.benchmarks.<name>``
 process, one after the other (they measure time and memory, so they must not
 share a process or run in parallel), with its output passed through.  A
 failing benchmark does not stop the others; the exit code is non-zero if any
@@ -19,7 +19,7 @@ HERE = Path(__file__).resolve().parent
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m hybridnav.benchmarks", description=__doc__)
     parser.add_argument("-k", metavar="TEXT", help="only benchmarks whose name contains TEXT")
     parser.add_argument("--list", action="store_true", help="list the benchmarks and exit")
     args = parser.parse_args()
@@ -34,7 +34,7 @@ def main() -> int:
         print(f"\n=== {name} ===", flush=True)
         t0 = time.perf_counter()
         code = subprocess.run(
-            [sys.executable, "-m", f"benchmarks.{name}"], cwd=HERE.parent
+            [sys.executable, "-m", f"hybridnav.benchmarks.{name}"], cwd=HERE.parent
         ).returncode
         outcomes.append((name, code, time.perf_counter() - t0))
     print("\n=== summary ===")

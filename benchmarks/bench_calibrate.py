@@ -16,7 +16,7 @@ method calibrates each draw:
 * δ_t against the number of views used (the first n valid views);
 * the time of a 30-view session through the whole stage (``--method all``).
 
-Run: ``.venv/bin/python -m benchmarks.bench_calibrate [--quick]``.
+Run: ``.venv/bin/python -m hybridnav.benchmarks.bench_calibrate [--quick]``.
 """
 
 from __future__ import annotations
@@ -211,7 +211,7 @@ def time_full_stage(views: int) -> tuple[float, float, int]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(
-        prog="python -m benchmarks.bench_calibrate", description=__doc__
+        prog="python -m hybridnav.benchmarks.bench_calibrate", description=__doc__
     )
     parser.add_argument(
         "--quick", action="store_true", help="1 configuration, 10 runs, 2 image sets"

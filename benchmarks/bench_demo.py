@@ -1,6 +1,6 @@
 """``hybridnav demo`` wall time from an installed state, and the cost of every stage.
 
-Usage: ``.venv/bin/python -m benchmarks.bench_demo [--out DIR] [--keep]``
+Usage: ``.venv/bin/python -m hybridnav.benchmarks.bench_demo [--out DIR] [--keep]``
 
 Runs the installed ``hybridnav demo`` in a fresh folder (as a user's first command),
 measures its wall time and the CPU time of it and all its child processes, then

@@ -1,6 +1,6 @@
 """Fuse stage: accuracy against truth, what each factor type contributes, speed and growth.
 
-Usage: ``.venv/bin/python -m benchmarks.bench_fuse [--sessions DIR] [--quick]
+Usage: ``.venv/bin/python -m hybridnav.benchmarks.bench_fuse [--sessions DIR] [--quick]
 [--only accuracy,ablation,growth,kitti,backpack,ground,seeds]``
 
 * accuracy: simulated 5-minute sessions (``--scene urban`` seed 9001 and
@@ -193,7 +193,7 @@ def _fuse(
         }
     )
     proc = subprocess.run(
-        [sys.executable, "-m", "benchmarks.bench_fuse", "--child", args],
+        [sys.executable, "-m", "hybridnav.benchmarks.bench_fuse", "--child", args],
         capture_output=True,
         text=True,
         check=False,

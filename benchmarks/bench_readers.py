@@ -1,6 +1,6 @@
 """Reader throughput and streaming memory: the native reader and the bag reader against ``cat``.
 
-Usage: ``.venv/bin/python -m benchmarks.bench_readers [--minutes 60] [--bag-minutes 2]``
+Usage: ``.venv/bin/python -m hybridnav.benchmarks.bench_readers [--minutes 60] [--bag-minutes 2]``
 
 In one run (so that every ratio shares the machine's load):
 
@@ -131,14 +131,14 @@ def stream_child(root: Path) -> None:
 
 def memory_row(root: Path) -> dict:
     proc = subprocess.run(
-        [sys.executable, "-m", "benchmarks.bench_readers", "--stream-child", str(root)],
+        [sys.executable, "-m", "hybridnav.benchmarks.bench_readers", "--stream-child", str(root)],
         capture_output=True, text=True, check=True, cwd=Path(__file__).resolve().parents[1],
     )  # fmt: skip
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.bench_readers")
+    parser = argparse.ArgumentParser(prog="python -m hybridnav.benchmarks.bench_readers")
     parser.add_argument("--minutes", type=float, default=60.0, help="long native session")
     parser.add_argument("--bag-minutes", type=float, default=2.0, help="session exported to bags")
     parser.add_argument("--stream-child", type=Path, help=argparse.SUPPRESS)

@@ -1,6 +1,6 @@
 """What the runner itself costs: cache checks, dataset fingerprints, process and cluster start-up.
 
-Usage: ``.venv/bin/python -m benchmarks.bench_runner [--duration SECONDS]``
+Usage: ``.venv/bin/python -m hybridnav.benchmarks.bench_runner [--duration SECONDS]``
 
 Writes a synthetic native navigation session (200 Hz IMU, 40 Hz laser of 1081
 beams, 10 Hz small images) into a temporary folder, then measures, in one

@@ -1,6 +1,6 @@
 """Cost of simulating navigation sessions: time over simulated time, and peak memory.
 
-Usage: ``.venv/bin/python -m benchmarks.bench_simulate [--quick] [--skip-long]
+Usage: ``.venv/bin/python -m hybridnav.benchmarks.bench_simulate [--quick] [--skip-long]
 [--only speed|memory]``
 
 Every case runs in its own child process (so that its peak RSS is its own),
@@ -54,7 +54,7 @@ def _run(label: str, options: dict) -> dict:
         load = os.getloadavg()[0]
         args = json.dumps({**options, "out": str(tmp / "session")})
         proc = subprocess.run(
-            [sys.executable, "-m", "benchmarks.bench_simulate", "--child", args],
+            [sys.executable, "-m", "hybridnav.benchmarks.bench_simulate", "--child", args],
             capture_output=True,
             text=True,
             check=False,

@@ -1,6 +1,6 @@
 """Feature-track quality against the truth: what the camera factors are given.
 
-Usage: ``.venv/bin/python -m benchmarks.bench_tracks [--sessions DIR] [--dataset PATH]``
+Usage: ``.venv/bin/python -m hybridnav.benchmarks.bench_tracks [--sessions DIR] [--dataset PATH]``
 
 The fuse stage's ``FeatureTracker`` runs over a simulated session's keyframe images (one
 per ``keyframe_interval_s``) with KLT started where each track's point projects at the
@@ -36,7 +36,7 @@ from hybridnav.stages.fuse.tracks import FeatureTracker
 from rich.console import Console
 from rich.table import Table
 
-from benchmarks.bench_fuse import _demo_like_session
+from hybridnav.benchmarks.bench_fuse import _demo_like_session
 
 OUTLIER_PX = (1.0, 3.0, 10.0)
 

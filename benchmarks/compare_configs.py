@@ -1,6 +1,6 @@
 """A/B of fuse configurations over the 19 simulated sessions the README's decisions cite.
 
-Usage: ``.venv/bin/python -m benchmarks.compare_configs [--sessions DIR]
+Usage: ``.venv/bin/python -m hybridnav.benchmarks.compare_configs [--sessions DIR]
 [--only NAME,...] CONFIG [CONFIG ...]``, each ``CONFIG`` a JSON ``fuse:`` override
 (``'{}'`` is the defaults, ``'{"facades": {"min_span_m": 0.8}}'`` one change); ``--only``
 takes other ``scene:seed:kind`` names too (``urban:5:map,urban:6:map``: the rest of
@@ -31,7 +31,7 @@ import re
 import sys
 from pathlib import Path
 
-from benchmarks.bench_fuse import _demo_like_session, _fuse, _session
+from hybridnav.benchmarks.bench_fuse import _demo_like_session, _fuse, _session
 
 SESSIONS = (
     *(f"urban:{s}:map" for s in (1, 2, 3, 4, 7)),

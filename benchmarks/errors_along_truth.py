@@ -1,7 +1,7 @@
 """Keyframe errors of a fused trajectory against the simulator's truth, in the truth's
 street frame: along and across the direction of travel, height, and roll / pitch / yaw.
 
-Usage: ``.venv/bin/python -m benchmarks.errors_along_truth OUT_DIR DATASET [--from T0]
+Usage: ``.venv/bin/python -m hybridnav.benchmarks.errors_along_truth OUT_DIR DATASET [--from T0]
 [--to T1]``, ``OUT_DIR`` the fuse stage's folder (``trajectory_fused.tum``), ``DATASET``
 the native session, ``T0``/``T1`` seconds from the first keyframe (default: all).
 
@@ -20,7 +20,7 @@ import numpy as np
 from hybridnav.datasets.native import open_native
 from scipy.spatial.transform import Rotation
 
-from benchmarks.bench_fuse import _yaw
+from hybridnav.benchmarks.bench_fuse import _yaw
 
 
 def main() -> int:
