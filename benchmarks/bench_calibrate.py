@@ -31,6 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from hybridnav.datasets.errors import CalibrationError
 from hybridnav.datasets.groundtruth import FeaturePoints, GroundTruth
 from hybridnav.datasets.native import open_native
 from hybridnav.datasets.records import LaserScan
@@ -44,8 +45,6 @@ from hybridnav.datasets.simulate.calibration import (
 from hybridnav.datasets.simulate.calibration_writer import write_session
 from hybridnav.datasets.simulate.stand_laser import noisy_ranges
 from hybridnav.datasets.stands import Hoang2014Stand, Morozov2024Stand
-from hybridnav.pipeline.errors import CalibrationError
-from hybridnav.pipeline.stage import StageContext
 from hybridnav.stages.calibrate import STAGE
 from hybridnav.stages.calibrate.calibrate import calibrate_views
 from hybridnav.stages.calibrate.config import CalibrateConfig
@@ -53,6 +52,7 @@ from hybridnav.stages.calibrate.metrics import method_metrics
 from hybridnav.stages.calibrate.observations import Rejected
 from hybridnav.stages.calibrate.segmentation import average_scans, join_occluded, segment_scan
 from hybridnav.stages.calibrate.views import RawView, observe_target
+from hybridnav.stages.contract import StageContext
 
 PAPER = {
     "delta_t_percent": {"morozov2024": 2.49, "hoang2014": 4.28},

@@ -125,7 +125,7 @@ def _yaw(R: np.ndarray) -> np.ndarray:
 
 def _map_figures(ctx, out: Path) -> dict:
     """Run the map stage (uncoloured) on the fuse output; the height RMS of the keyframes."""
-    from hybridnav.pipeline.stage import StageContext
+    from hybridnav.stages.contract import StageContext
     from hybridnav.stages.map import STAGE as MAP
     from hybridnav.stages.map.config import MapConfig
 
@@ -157,7 +157,7 @@ def _map_figures(ctx, out: Path) -> dict:
 def _child(options: dict) -> None:
     """Fuse one dataset and print cost and metrics as JSON (last line of stdout)."""
     from hybridnav.datasets.native import open_native
-    from hybridnav.pipeline.stage import StageContext
+    from hybridnav.stages.contract import StageContext
     from hybridnav.stages.fuse import STAGE
     from hybridnav.stages.fuse.config import FuseConfig
 
@@ -285,7 +285,7 @@ def kitti() -> None:
 def backpack() -> None:
     from hybridnav.datasets.open import open_dataset
     from hybridnav.datasets.topics import BagOptions
-    from hybridnav.pipeline.stage import StageContext
+    from hybridnav.stages.contract import StageContext
     from hybridnav.stages.fuse import STAGE
     from hybridnav.stages.fuse.config import FuseConfig
 

@@ -28,6 +28,7 @@ from pathlib import Path
 import gtsam
 import numpy as np
 import open3d as o3d
+from hybridnav.benchmarks.bench_fuse import _demo_like_session
 from hybridnav.datasets.dataset import Dataset
 from hybridnav.datasets.native import open_native
 from hybridnav.datasets.simulate.raycast import cast
@@ -35,8 +36,6 @@ from hybridnav.stages.fuse.config import FuseConfig
 from hybridnav.stages.fuse.tracks import FeatureTracker
 from rich.console import Console
 from rich.table import Table
-
-from hybridnav.benchmarks.bench_fuse import _demo_like_session
 
 OUTLIER_PX = (1.0, 3.0, 10.0)
 

@@ -17,10 +17,9 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from hybridnav.benchmarks.bench_fuse import _yaw
 from hybridnav.datasets.native import open_native
 from scipy.spatial.transform import Rotation
-
-from hybridnav.benchmarks.bench_fuse import _yaw
 
 
 def main() -> int:

@@ -13,9 +13,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from hybridnav.datasets.errors import DatasetError
 from hybridnav.datasets.geometry import is_rigid
 from hybridnav.datasets.yamlio import load_yaml, matrix_from_yaml
-from hybridnav.pipeline.errors import DatasetError
 
 
 @dataclass(frozen=True)

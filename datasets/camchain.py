@@ -15,9 +15,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from hybridnav.datasets.errors import ConfigError, InputError
 from hybridnav.datasets.geometry import invert_T, is_rigid
 from hybridnav.datasets.yamlio import load_yaml, matrix_from_yaml
-from hybridnav.pipeline.errors import ConfigError, InputError
 
 REQUIRED = ("intrinsics", "resolution")
 

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from hybridnav.pipeline.errors import DatasetError
+from hybridnav.datasets.errors import DatasetError
 
 BLOCK_LINES = 65536
 

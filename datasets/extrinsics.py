@@ -17,10 +17,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from hybridnav.datasets.errors import ConfigError, InputError
 from hybridnav.datasets.geometry import is_rigid
 from hybridnav.datasets.urdf import UrdfTree, load_urdf
 from hybridnav.datasets.yamlio import load_yaml, matrix_from_yaml
-from hybridnav.pipeline.errors import ConfigError, InputError
 
 
 @dataclass

@@ -16,9 +16,9 @@ import numpy as np
 from hybridnav.datasets import layout
 from hybridnav.datasets.calibration_file import load_calibration_yaml
 from hybridnav.datasets.csvio import read_csv_blocks
+from hybridnav.datasets.errors import DatasetError
 from hybridnav.datasets.geometry import make_T, quat_wxyz_to_R, quat_wxyz_to_xyzw
 from hybridnav.datasets.pose_track import PoseTrack
-from hybridnav.pipeline.errors import DatasetError
 from scipy.spatial.transform import Rotation
 
 STATE_COLUMNS = (

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from hybridnav.pipeline.errors import DatasetError
+from hybridnav.datasets.errors import DatasetError
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 PNG_END = b"IEND\xaeB`\x82"

@@ -16,10 +16,10 @@ from typing import Literal
 
 import numpy as np
 from hybridnav.datasets.dataset import Dataset, Skip
+from hybridnav.datasets.errors import DatasetError
 from hybridnav.datasets.groundtruth import ground_truth_parts
+from hybridnav.datasets.progress import Progress, no_progress
 from hybridnav.datasets.records import CameraFrame, ImuSample, LaserScan
-from hybridnav.pipeline.errors import DatasetError
-from hybridnav.pipeline.stage import Progress, no_progress
 from pydantic import BaseModel, ConfigDict
 
 GAP_FACTOR = 5.0

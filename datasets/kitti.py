@@ -29,10 +29,10 @@ from pathlib import Path
 
 import numpy as np
 from hybridnav.datasets.dataset import ImuArrays
+from hybridnav.datasets.errors import DatasetError
 from hybridnav.datasets.geometry import is_rigid, make_T, so3_exp
 from hybridnav.datasets.gnss import GnssFixes
 from hybridnav.datasets.sensors import ImuConfig
-from hybridnav.pipeline.errors import DatasetError
 
 IMU_FILE = "KittiEquivBiasedImu.txt"
 GPS_FILE = "KittiGps_converted.txt"

@@ -21,6 +21,7 @@ import numpy as np
 from hybridnav.datasets import layout
 from hybridnav.datasets.csvio import read_csv_blocks
 from hybridnav.datasets.dataset import Dataset, Skip
+from hybridnav.datasets.errors import DatasetError
 from hybridnav.datasets.groundtruth import read_ground_truth
 from hybridnav.datasets.images import image_file_problem, read_image_file
 from hybridnav.datasets.records import CameraFrame, ImuSample, LaserScan
@@ -32,7 +33,6 @@ from hybridnav.datasets.sensors import (
     parse_model,
 )
 from hybridnav.datasets.yamlio import load_yaml
-from hybridnav.pipeline.errors import DatasetError
 
 __all__ = ["open_native", "read_ground_truth", "resolve_inside"]
 

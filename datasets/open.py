@@ -15,9 +15,9 @@ from pathlib import Path
 
 from hybridnav.datasets import layout
 from hybridnav.datasets.dataset import Dataset, SourceFormat
+from hybridnav.datasets.errors import DatasetError
 from hybridnav.datasets.native import open_native
 from hybridnav.datasets.topics import BagOptions
-from hybridnav.pipeline.errors import DatasetError
 
 ROS2_METADATA = "metadata.yaml"
 

@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 from evo.tools import file_interface
+from hybridnav.datasets.errors import StageError
 from hybridnav.datasets.geometry import quat_wxyz_to_xyzw
-from hybridnav.pipeline.errors import StageError
 from scipy.spatial.transform import Rotation, Slerp
 
 

@@ -13,9 +13,9 @@ from typing import Any
 
 import cv2
 import numpy as np
+from hybridnav.datasets.errors import DatasetError
 from hybridnav.datasets.images import decode_image_bytes
 from hybridnav.datasets.sensors import CameraConfig, LaserConfig, parse_model
-from hybridnav.pipeline.errors import DatasetError
 
 MULTI_ECHO = "sensor_msgs/msg/MultiEchoLaserScan"
 COMPRESSED = "sensor_msgs/msg/CompressedImage"

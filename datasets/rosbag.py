@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 from hybridnav.datasets.camchain import CamchainCamera, load_camchain
 from hybridnav.datasets.dataset import Dataset, Skip, SourceFormat
+from hybridnav.datasets.errors import ConfigError, DatasetError, InputError
 from hybridnav.datasets.extrinsics import load_extrinsics
 from hybridnav.datasets.layout import DatasetInfo
 from hybridnav.datasets.records import CameraFrame, ImuSample, LaserScan, Record
@@ -50,7 +51,6 @@ from hybridnav.datasets.topics import (
     select_topics,
 )
 from hybridnav.datasets.yamlio import load_yaml
-from hybridnav.pipeline.errors import ConfigError, DatasetError, InputError
 from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.rosbag1 import ReaderError as Rosbag1Error
 from rosbags.rosbag2 import ReaderError as Rosbag2Error

@@ -13,9 +13,9 @@ from pathlib import Path
 from typing import Annotated, Any, Literal, TypeVar
 
 import numpy as np
+from hybridnav.datasets.errors import DatasetError
 from hybridnav.datasets.geometry import is_rigid
 from hybridnav.datasets.yamlio import load_yaml, matrix_from_yaml, matrix_to_yaml
-from hybridnav.pipeline.errors import DatasetError
 from pydantic import (
     BaseModel,
     BeforeValidator,

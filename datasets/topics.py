@@ -16,11 +16,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+from hybridnav.datasets.errors import ConfigError, DatasetError, InputError
 from hybridnav.datasets.layout import DEFAULT_GRAVITY
 from hybridnav.datasets.sensors import NonNegativeFloat, validation_problem
 from hybridnav.datasets.stands import Stand
 from hybridnav.datasets.yamlio import load_yaml
-from hybridnav.pipeline.errors import ConfigError, DatasetError, InputError
 from pydantic import (
     BaseModel,
     ConfigDict,

@@ -16,8 +16,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from hybridnav.datasets.errors import ConfigError
 from hybridnav.datasets.geometry import invert_T, make_T
-from hybridnav.pipeline.errors import ConfigError
 from scipy.spatial.transform import Rotation
 
 

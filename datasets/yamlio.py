@@ -12,8 +12,8 @@ from typing import Any
 
 import numpy as np
 import yaml
-from hybridnav.pipeline.atomic import write_text
-from hybridnav.pipeline.errors import DatasetError
+from hybridnav.datasets.atomic import write_text
+from hybridnav.datasets.errors import DatasetError
 
 
 class _OpenCVLoader(yaml.SafeLoader):

@@ -17,13 +17,13 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from hybridnav.datasets.errors import ConfigError
 from hybridnav.pipeline.config import (
     check_sections,
     load_run_config,
     read_config_file,
     run_config_model,
 )
-from hybridnav.pipeline.errors import ConfigError
 from hybridnav.pipeline.executors import Executor, OnEvent
 from hybridnav.pipeline.plan import check_selection, stages_to_load
 from hybridnav.pipeline.progress import discard

@@ -1,6 +1,8 @@
 """Cache keys: what a stage's outputs depend on, reduced to one SHA-256.
 
-A stage's key hashes its name, its version and its inputs: the canonical JSON
+A stage's key hashes its name, the digest of its code (``pipeline.code_digest``:
+the package version and the source of every module the stage can run) and its
+inputs: the canonical JSON
 of its config section, the dataset's fingerprint, the ``--calibration`` file's
 content hash and the keys of the stages it needs.  Equal keys mean equal
 outputs (stages are pure), so a manifest with the same key lets the runner
@@ -71,9 +73,9 @@ def config_hash(section: BaseModel) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
-def stage_key(name: str, version: str, inputs: Mapping[str, str]) -> str:
-    """The cache key of a stage run: name, version and every input hash."""
-    text = canonical_json({"stage": name, "version": version, "inputs": dict(inputs)})
+def stage_key(name: str, code: str, inputs: Mapping[str, str]) -> str:
+    """The cache key of a stage run: name, code digest and every input hash."""
+    text = canonical_json({"stage": name, "code": code, "inputs": dict(inputs)})
     return hashlib.sha256(text.encode()).hexdigest()
 
 

@@ -12,7 +12,7 @@ import sys
 from typing import Annotated
 
 import typer
-from hybridnav.pipeline.errors import HybridnavError
+from hybridnav.datasets.errors import HybridnavError
 from rich.console import Console
 
 app = typer.Typer(

@@ -141,7 +141,7 @@ def demo(
     """Simulate a calibration and a 60 s navigation session and run every stage on them."""
     import json
 
-    from hybridnav.pipeline.atomic import write_text
+    from hybridnav.datasets.atomic import write_text
     from hybridnav.pipeline.cli_run import execute
 
     console, stderr = Console(), Console(stderr=True)

@@ -20,7 +20,7 @@ from rich.table import Table
 
 if TYPE_CHECKING:
     from hybridnav.datasets.inspect import InspectReport
-    from hybridnav.pipeline.stage import Progress
+    from hybridnav.datasets.progress import Progress
 
 
 def register(app: typer.Typer) -> None:
@@ -52,10 +52,10 @@ def inspect_command(
     ] = True,
 ) -> None:
     """Show what a dataset holds (per-sensor table) and every problem found."""
+    from hybridnav.datasets.atomic import write_text
     from hybridnav.datasets.inspect import inspect_dataset
     from hybridnav.datasets.open import open_dataset
     from hybridnav.datasets.topics import BagOptions, load_bag_options
-    from hybridnav.pipeline.atomic import write_text
 
     options = load_bag_options(topics) if topics is not None else None
     if extrinsics is not None:
@@ -87,7 +87,7 @@ class _RichProgress:
             self._bars.stop()
 
     def __call__(self, total: int, description: str) -> Progress:
-        from hybridnav.pipeline.stage import Progress
+        from hybridnav.datasets.progress import Progress
 
         bars = self._bars
         task = bars.add_task(description, total=total or None)

@@ -16,10 +16,10 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from hybridnav.datasets.errors import ConfigError, DatasetError
 from hybridnav.datasets.sensors import validation_problem
 from hybridnav.datasets.yamlio import load_yaml
-from hybridnav.pipeline.errors import ConfigError, DatasetError
-from hybridnav.pipeline.stage import Stage
+from hybridnav.stages.contract import Stage
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model
 
 YAML_SUFFIXES = (".yaml", ".yml")

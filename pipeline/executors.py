@@ -20,7 +20,7 @@ import uuid
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any, Protocol
 
-from hybridnav.pipeline.errors import ConfigError
+from hybridnav.datasets.errors import ConfigError
 from hybridnav.pipeline.local_workers import LocalExecutor
 from hybridnav.pipeline.progress import ProgressEvent
 from hybridnav.pipeline.runner import JobResult, JobSpec, run_job

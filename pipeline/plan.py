@@ -13,8 +13,8 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
-from hybridnav.pipeline.errors import ConfigError, StageError
-from hybridnav.pipeline.stage import Stage
+from hybridnav.datasets.errors import ConfigError, StageError
+from hybridnav.stages.contract import Stage
 
 
 @dataclass(frozen=True)

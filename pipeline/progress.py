@@ -18,7 +18,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal
 
-from hybridnav.pipeline.stage import Progress
+from hybridnav.datasets.progress import Progress
 
 EventKind = Literal["job", "stage", "task", "advance", "task_done"]
 

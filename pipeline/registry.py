@@ -13,8 +13,8 @@ import importlib
 from collections.abc import Iterable, Mapping
 from typing import Any
 
-from hybridnav.pipeline.errors import StageError
-from hybridnav.pipeline.stage import Stage
+from hybridnav.datasets.errors import StageError
+from hybridnav.stages.contract import Stage
 
 Registry = Mapping[str, str]
 """Stage name -> ``"module:ATTRIBUTE"`` of its ``Stage``, in run order."""

@@ -19,16 +19,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+from hybridnav.datasets.atomic import write_text
 from hybridnav.datasets.dataset import Dataset
-from hybridnav.pipeline.atomic import write_text
+from hybridnav.datasets.errors import DatasetError, HybridnavError, StageError
 from hybridnav.pipeline.cache import config_hash, dataset_fingerprint, file_sha256, stage_key
+from hybridnav.pipeline.code_digest import code_digest
 from hybridnav.pipeline.config import RunConfig, config_to_yaml, parse_run_config, run_config_model
 from hybridnav.pipeline.costs import CostMeter
-from hybridnav.pipeline.errors import DatasetError, HybridnavError, StageError
 from hybridnav.pipeline.plan import Plan, make_plan, stages_to_load
 from hybridnav.pipeline.progress import JobReporter, Send, discard
 from hybridnav.pipeline.registry import STAGES, load_object, load_stages
-from hybridnav.pipeline.stage import Stage, StageContext
 from hybridnav.pipeline.workspace import (
     CONFIG_YAML,
     Manifest,
@@ -40,6 +40,7 @@ from hybridnav.pipeline.workspace import (
     read_manifest,
     write_manifest,
 )
+from hybridnav.stages.contract import Stage, StageContext
 
 DEFAULT_OPENER = "hybridnav.stages.ingest:open_for_run"
 """``"module:function"`` with signature ``(path: Path, config: RunConfig) -> Dataset``."""
@@ -157,7 +158,8 @@ class _Job:
         for stage in plan.stages:
             inputs = {"config": config_hash(self.config.section(stage.name)), **base}
             inputs.update({f"stage:{n}": self.keys[n] for n in plan.needs[stage.name]})
-            self.keys[stage.name] = stage_key(stage.name, stage.version, inputs)
+            code = code_digest(stage.run.__module__)
+            self.keys[stage.name] = stage_key(stage.name, code, inputs)
             self.reporter.stage_started(stage.name)
             previous = read_manifest(out_dir, stage.name)
             if (
@@ -167,7 +169,7 @@ class _Job:
             ):
                 self._reuse(previous)
                 continue
-            self._execute(stage, ds, out_dir, inputs, previous)
+            self._execute(stage, ds, out_dir, code, inputs, previous)
 
     def _reuse(self, manifest: Manifest) -> None:
         if manifest.data_duration_s is not None:
@@ -181,6 +183,7 @@ class _Job:
         stage: Stage,
         ds: Dataset,
         out_dir: Path,
+        code: str,
         inputs: dict[str, str],
         previous: Manifest | None,
     ) -> None:
@@ -211,7 +214,7 @@ class _Job:
             out_dir,
             Manifest(
                 stage=stage.name,
-                version=stage.version,
+                code=code,
                 key=self.keys[stage.name],
                 inputs=inputs,
                 outputs=outputs,

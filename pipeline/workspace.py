@@ -27,9 +27,9 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from hybridnav.pipeline.atomic import write_text
+from hybridnav.datasets.atomic import write_text
+from hybridnav.datasets.errors import StageError
 from hybridnav.pipeline.cache import file_sha256
-from hybridnav.pipeline.errors import StageError
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 MANIFEST_DIR = ".manifests"
@@ -59,9 +59,10 @@ class Manifest(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
     stage: str
-    version: str
+    code: str
+    """Digest of the package version and the source the stage runs (``pipeline.code_digest``)."""
     key: str
-    """SHA-256 of stage name, version and ``inputs`` (see ``pipeline.cache.stage_key``)."""
+    """SHA-256 of stage name, ``code`` and ``inputs`` (see ``pipeline.cache.stage_key``)."""
     inputs: dict[str, str]
     """``config``, ``dataset``, ``calibration`` (when given) and ``stage:<need>`` hashes."""
     outputs: dict[str, str]

@@ -16,9 +16,9 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+from hybridnav.datasets.errors import DatasetError
 from hybridnav.datasets.geometry import rotation_angle_deg
 from hybridnav.datasets.yamlio import load_yaml, matrix_from_yaml
-from hybridnav.pipeline.errors import DatasetError
 
 SIGMA_WARN_MM = 10.0
 """A translation direction with a one-sigma uncertainty above this is reported as weak."""

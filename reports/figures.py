@@ -15,7 +15,7 @@ from typing import Any
 
 import cv2
 import numpy as np
-from hybridnav.pipeline.errors import StageError
+from hybridnav.datasets.errors import StageError
 from hybridnav.reports.document import FigureRef
 from hybridnav.reports.trajectory import Consistency, EstimateEval
 from matplotlib.backends.backend_agg import FigureCanvasAgg

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from hybridnav.pipeline.errors import StageError
+from hybridnav.datasets.errors import StageError
 from hybridnav.pipeline.registry import STAGES
 from hybridnav.pipeline.workspace import read_manifests
 

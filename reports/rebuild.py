@@ -17,10 +17,10 @@ import json
 from collections.abc import Callable
 from pathlib import Path
 
+from hybridnav.datasets.errors import InputError
+from hybridnav.datasets.progress import Progress, no_progress
 from hybridnav.pipeline.config import parse_run_config, read_config_file, run_config_model
-from hybridnav.pipeline.errors import InputError
 from hybridnav.pipeline.registry import load_stages
-from hybridnav.pipeline.stage import Progress, StageContext, no_progress
 from hybridnav.pipeline.workspace import (
     CONFIG_YAML,
     MANIFEST_DIR,
@@ -31,6 +31,7 @@ from hybridnav.pipeline.workspace import (
 )
 from hybridnav.reports.config import ReportConfig
 from hybridnav.reports.stage import STAGE
+from hybridnav.stages.contract import StageContext
 
 
 def dataset_folders(out: Path) -> list[Path]:

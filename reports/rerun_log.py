@@ -37,10 +37,10 @@ from hybridnav.datasets.calibration_file import Calibration, read_calibration
 from hybridnav.datasets.dataset import Dataset
 from hybridnav.datasets.geometry import invert_T, quat_wxyz_to_xyzw, transform_points
 from hybridnav.datasets.groundtruth import read_stand_poses
+from hybridnav.datasets.progress import Progress
 from hybridnav.datasets.records import CameraFrame, LaserScan
 from hybridnav.datasets.sensors import CameraConfig
 from hybridnav.datasets.stands import CheckerboardStand, Morozov2024Stand, RingStand
-from hybridnav.pipeline.stage import Progress
 from hybridnav.reports.collect import Collected
 from hybridnav.reports.config import ReportConfig
 from hybridnav.reports.trajectory import read_tum

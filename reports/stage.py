@@ -8,8 +8,7 @@ to both dataset kinds; sections without content are left out.
 
 from __future__ import annotations
 
-from hybridnav.pipeline.errors import StageError
-from hybridnav.pipeline.stage import Stage, StageContext
+from hybridnav.datasets.errors import StageError
 from hybridnav.reports import html, markdown
 from hybridnav.reports.collect import collect
 from hybridnav.reports.config import ReportConfig
@@ -17,6 +16,7 @@ from hybridnav.reports.document import Document
 from hybridnav.reports.metrics import dumps
 from hybridnav.reports.sections import build_sections
 from hybridnav.reports.tables import write_tables
+from hybridnav.stages.contract import Stage, StageContext
 
 RECORDING = "recording.rrd"
 
@@ -50,7 +50,6 @@ def run(ctx: StageContext) -> None:
 
 STAGE = Stage(
     name="report",
-    version="1",
     kinds=("calibration", "navigation"),
     needs=("ingest", "calibrate", "fuse", "map"),
     outputs=("report.html", "report.md", "metrics.json"),

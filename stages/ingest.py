@@ -14,10 +14,9 @@ from __future__ import annotations
 from pathlib import Path
 
 from hybridnav.datasets.dataset import Dataset
+from hybridnav.datasets.errors import ConfigError
 from hybridnav.datasets.topics import BagOptions
-from hybridnav.pipeline.config import RunConfig
-from hybridnav.pipeline.errors import ConfigError
-from hybridnav.pipeline.stage import Stage, StageContext
+from hybridnav.stages.contract import RunSections, Stage, StageContext
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 INSPECT_JSON = "inspect.json"
@@ -53,7 +52,7 @@ class IngestConfig(BaseModel):
         return None if self.bag == BagOptions() else self.bag
 
 
-def open_for_run(path: Path, config: RunConfig) -> Dataset:
+def open_for_run(path: Path, config: RunSections) -> Dataset:
     """Open ``path`` for a run with the options of the ``ingest`` section (the runner's opener)."""
     from hybridnav.datasets.open import open_dataset
 
@@ -83,7 +82,6 @@ def run(ctx: StageContext) -> None:
 
 STAGE = Stage(
     name="ingest",
-    version="1",
     kinds=("calibration", "navigation"),
     needs=(),
     outputs=(INSPECT_JSON,),

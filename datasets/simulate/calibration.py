@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 from hybridnav.datasets.geometry import invert_T, transform_points
+from hybridnav.datasets.progress import Progress, no_progress
 from hybridnav.datasets.sensors import CameraConfig, LaserConfig
 from hybridnav.datasets.simulate import rig
 from hybridnav.datasets.simulate.adaptive_render import finish_image
@@ -46,7 +47,6 @@ from hybridnav.datasets.simulate.stand_scene import SceneModel, stand_surfaces_O
 from hybridnav.datasets.simulate.stand_truth import ViewTruth, evaluate_view
 from hybridnav.datasets.simulate.view_render import StandViewRenderer, ViewPatch
 from hybridnav.datasets.stands import CheckerboardStand, RingStand
-from hybridnav.pipeline.stage import Progress, no_progress
 
 AnyStand = RingStand | CheckerboardStand
 PLATE_NAMES = ("front_plate", "back_plate", "board")

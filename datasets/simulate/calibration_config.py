@@ -11,10 +11,10 @@ import math
 from typing import Annotated
 
 import numpy as np
+from hybridnav.datasets.errors import ConfigError
 from hybridnav.datasets.sensors import CameraConfig, LaserConfig
 from hybridnav.datasets.simulate import rig
 from hybridnav.datasets.stands import CheckerboardStand, Morozov2024Stand, RingStand, Stand
-from hybridnav.pipeline.errors import ConfigError
 from pydantic import BaseModel, ConfigDict, Field
 
 START_NS = 1_700_000_000_000_000_000

@@ -10,6 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from hybridnav.datasets.errors import ConfigError, DatasetError
 from hybridnav.datasets.sensors import validation_problem
 from hybridnav.datasets.simulate.calibration_config import (
     CalibrationSimConfig,
@@ -19,7 +20,6 @@ from hybridnav.datasets.simulate.calibration_config import (
 )
 from hybridnav.datasets.stands import STAND_TYPES, Stand
 from hybridnav.datasets.yamlio import load_yaml
-from hybridnav.pipeline.errors import ConfigError, DatasetError
 from pydantic import TypeAdapter, ValidationError
 
 DEFAULT_STAND = "morozov2024"

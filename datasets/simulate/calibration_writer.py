@@ -22,9 +22,11 @@ from pathlib import Path
 
 import numpy as np
 import open3d as o3d
+from hybridnav.datasets.atomic import atomic_dir, write_text
 from hybridnav.datasets.groundtruth import FeaturePoints, StandPoses
 from hybridnav.datasets.layout import DatasetInfo
 from hybridnav.datasets.native_writer import NativeWriter
+from hybridnav.datasets.progress import Progress, no_progress
 from hybridnav.datasets.simulate.calibration import (
     CalibrationSimConfig,
     CleanSession,
@@ -34,8 +36,6 @@ from hybridnav.datasets.simulate.calibration import (
     render_session,
 )
 from hybridnav.datasets.simulate.clutter import background_mesh
-from hybridnav.pipeline.atomic import atomic_dir, write_text
-from hybridnav.pipeline.stage import Progress, no_progress
 
 VIEWS_CSV = "views.csv"
 VIEWS_HEADER = ("#timestamp [ns]", "valid", "kind", "gap", "reason")

@@ -21,9 +21,9 @@ from pathlib import Path
 
 import numpy as np
 from hybridnav.datasets.csvio import read_csv_blocks
+from hybridnav.datasets.errors import DatasetError
 from hybridnav.datasets.gnss import GnssFixes
 from hybridnav.datasets.yamlio import dump_yaml, load_yaml, matrix_to_yaml
-from hybridnav.pipeline.errors import DatasetError
 
 GNSS_DIR = "gnss0"
 GNSS_HEADER = ("#timestamp [ns]", "p_x [m]", "p_y [m]", "p_z [m]", "sigma [m]")

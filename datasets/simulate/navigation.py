@@ -22,10 +22,12 @@ from functools import partial
 from pathlib import Path
 
 import numpy as np
+from hybridnav.datasets.atomic import atomic_dir
 from hybridnav.datasets.geometry import R_to_quat_wxyz, make_T
 from hybridnav.datasets.groundtruth import StateTrajectory
 from hybridnav.datasets.layout import DatasetInfo
 from hybridnav.datasets.native_writer import LaserWriter, NativeWriter
+from hybridnav.datasets.progress import Progress, no_progress
 from hybridnav.datasets.sensors import CameraConfig
 from hybridnav.datasets.simulate import rig
 from hybridnav.datasets.simulate.frame_pipeline import FramePipeline
@@ -41,8 +43,6 @@ from hybridnav.datasets.simulate.sensors_render import (
     render_scans,
 )
 from hybridnav.datasets.simulate.trajectory import VehicleTrajectory
-from hybridnav.pipeline.atomic import atomic_dir
-from hybridnav.pipeline.stage import Progress, no_progress
 
 START_NS = 1_700_000_000_000_000_000
 """Clock of the first sample: a 19-digit epoch time, as recorded datasets have."""

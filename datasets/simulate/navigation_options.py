@@ -9,8 +9,8 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
+from hybridnav.datasets.errors import ConfigError
 from hybridnav.datasets.simulate import rig
-from hybridnav.pipeline.errors import ConfigError
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 MAX_DURATION_S = 24 * 3600.0

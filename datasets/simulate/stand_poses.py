@@ -31,13 +31,13 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from hybridnav.datasets.errors import ConfigError
 from hybridnav.datasets.geometry import invert_T, make_T, transform_points
 from hybridnav.datasets.sensors import CameraConfig, LaserConfig
 from hybridnav.datasets.simulate.clutter import CEILING_Y, FLOOR_Y, MIN_DEPTH_M
 from hybridnav.datasets.simulate.stand_scene import stand_surfaces_O
 from hybridnav.datasets.simulate.stand_truth import Cut, edges_O, evaluate_view, points_in_image
 from hybridnav.datasets.stands import CheckerboardStand, Morozov2024Stand, RingStand
-from hybridnav.pipeline.errors import ConfigError
 
 R_C_O_FACING = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
 """Stand facing the camera upright: x_O = z_C (away), y_O = x_C (right), z_O = y_C (down)."""

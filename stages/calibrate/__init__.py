@@ -8,13 +8,12 @@ covariance).
 
 from __future__ import annotations
 
-from hybridnav.pipeline.stage import Stage
 from hybridnav.stages.calibrate.config import CalibrateConfig
 from hybridnav.stages.calibrate.stage import run
+from hybridnav.stages.contract import Stage
 
 STAGE = Stage(
     name="calibrate",
-    version="1",
     kinds=("calibration",),
     needs=("ingest",),
     outputs=(

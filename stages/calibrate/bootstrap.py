@@ -11,7 +11,7 @@ from dataclasses import replace
 from typing import Any
 
 import numpy as np
-from hybridnav.pipeline.errors import CalibrationError
+from hybridnav.datasets.errors import CalibrationError
 from hybridnav.stages.calibrate.calibrate import CalibrationRun, run_method
 from hybridnav.stages.calibrate.config import CalibrateConfig
 from hybridnav.stages.calibrate.posemath import local

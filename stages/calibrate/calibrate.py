@@ -16,9 +16,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from hybridnav.datasets.dataset import Dataset
+from hybridnav.datasets.errors import CalibrationError, ConfigError
 from hybridnav.datasets.geometry import invert_T
-from hybridnav.pipeline.errors import CalibrationError, ConfigError
-from hybridnav.pipeline.stage import Progress, no_progress
+from hybridnav.datasets.progress import Progress, no_progress
 from hybridnav.stages.calibrate.checkerboard import calibrate_checkerboard
 from hybridnav.stages.calibrate.config import CalibrateConfig, Method
 from hybridnav.stages.calibrate.hoang import calibrate_hoang

@@ -17,8 +17,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from hybridnav.datasets.errors import CalibrationError
 from hybridnav.datasets.geometry import make_T
-from hybridnav.pipeline.errors import CalibrationError
 from hybridnav.stages.calibrate.config import CalibrateConfig
 from hybridnav.stages.calibrate.joint import robust_weights, weak_directions
 from hybridnav.stages.calibrate.observations import View

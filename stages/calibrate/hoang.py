@@ -24,8 +24,8 @@ import math
 from dataclasses import replace
 
 import numpy as np
+from hybridnav.datasets.errors import CalibrationError
 from hybridnav.datasets.stands import RingStand
-from hybridnav.pipeline.errors import CalibrationError
 from hybridnav.stages.calibrate.config import CalibrateConfig
 from hybridnav.stages.calibrate.observations import LaserObservation, View
 from hybridnav.stages.calibrate.paper import Hypothesis, correspondence_method, hypotheses

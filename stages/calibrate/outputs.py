@@ -25,9 +25,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from hybridnav.datasets.atomic import write_text
 from hybridnav.datasets.groundtruth import STAND_POSE_COLUMNS
 from hybridnav.datasets.yamlio import dump_yaml, matrix_to_yaml, to_plain
-from hybridnav.pipeline.atomic import write_text
 from hybridnav.stages.calibrate.calibrate import CalibrationRun
 from hybridnav.stages.calibrate.config import CalibrateConfig
 from hybridnav.stages.calibrate.results import MethodResult

@@ -12,9 +12,9 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from hybridnav.datasets.errors import DatasetError
 from hybridnav.datasets.records import CameraFrame
 from hybridnav.datasets.sensors import CameraConfig
-from hybridnav.pipeline.errors import DatasetError
 from hybridnav.stages.calibrate.camera import distort_project
 from hybridnav.stages.calibrate.observations import View
 from hybridnav.stages.calibrate.views import RawView

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from hybridnav.pipeline.errors import CalibrationError
+from hybridnav.datasets.errors import CalibrationError
 from hybridnav.stages.calibrate.observations import View
 
 

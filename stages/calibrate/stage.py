@@ -5,9 +5,8 @@ from __future__ import annotations
 import time
 from typing import Any
 
+from hybridnav.datasets.atomic import write_text
 from hybridnav.datasets.dataset import Dataset
-from hybridnav.pipeline.atomic import write_text
-from hybridnav.pipeline.stage import StageContext
 from hybridnav.stages.calibrate.bootstrap import bootstrap_spread
 from hybridnav.stages.calibrate.calibrate import CalibrationRun, calibrate_dataset
 from hybridnav.stages.calibrate.config import CalibrateConfig
@@ -20,6 +19,7 @@ from hybridnav.stages.calibrate.outputs import (
 )
 from hybridnav.stages.calibrate.overlays import write_overlays
 from hybridnav.stages.calibrate.views import RawView
+from hybridnav.stages.contract import StageContext
 
 
 def metrics_document(run: CalibrationRun, ds: Dataset, config: CalibrateConfig) -> dict[str, Any]:

@@ -19,11 +19,11 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 from hybridnav.datasets.dataset import Dataset
+from hybridnav.datasets.errors import DatasetError
+from hybridnav.datasets.progress import Progress, no_progress
 from hybridnav.datasets.records import CameraFrame, LaserScan
 from hybridnav.datasets.sensors import CameraConfig
 from hybridnav.datasets.stands import CheckerboardStand
-from hybridnav.pipeline.errors import DatasetError
-from hybridnav.pipeline.stage import Progress, no_progress
 from hybridnav.stages.calibrate.checkerboard_corners import detect_corners
 from hybridnav.stages.calibrate.config import CalibrateConfig
 from hybridnav.stages.calibrate.features import FINDERS

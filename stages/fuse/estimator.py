@@ -14,8 +14,8 @@ from collections.abc import Callable
 import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import B, V, X
-from hybridnav.pipeline.errors import FusionError
-from hybridnav.pipeline.stage import Progress, no_progress
+from hybridnav.datasets.errors import FusionError
+from hybridnav.datasets.progress import Progress, no_progress
 from hybridnav.stages.fuse.config import FuseConfig
 from hybridnav.stages.fuse.initialise import InitialState, initial_state
 from hybridnav.stages.fuse.interface import (

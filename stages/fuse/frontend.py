@@ -29,10 +29,10 @@ import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import L, V, X
 from hybridnav.datasets.dataset import Dataset
+from hybridnav.datasets.errors import DatasetError
 from hybridnav.datasets.geometry import invert_T
 from hybridnav.datasets.records import CameraFrame
 from hybridnav.datasets.sensors import CameraConfig, LaserConfig
-from hybridnav.pipeline.errors import DatasetError
 from hybridnav.stages.fuse.config import FuseConfig
 from hybridnav.stages.fuse.facades import facade_factor, facade_lines
 from hybridnav.stages.fuse.graph import FusionGraph

@@ -16,8 +16,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from hybridnav.datasets.atomic import atomic_open, write_text
 from hybridnav.datasets.geometry import R_to_quat_wxyz, quat_wxyz_to_xyzw
-from hybridnav.pipeline.atomic import atomic_open, write_text
 
 TUM_ROW = "%.6f %.6f %.6f %.9f %.9f %.9f %.9f"
 COV_HEADER = "#timestamp [ns]," + ",".join(f"c{i}{j}" for i in range(6) for j in range(6))

@@ -15,7 +15,7 @@ from collections.abc import Sequence
 
 import gtsam
 import numpy as np
-from hybridnav.pipeline.errors import FusionError
+from hybridnav.datasets.errors import FusionError
 from hybridnav.stages.fuse.config import SolverSettings
 
 _KEY = re.compile(r"variable\s+(\d+)")

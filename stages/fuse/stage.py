@@ -16,11 +16,11 @@ from pathlib import Path
 import numpy as np
 from hybridnav.datasets.calibration_file import read_calibration
 from hybridnav.datasets.dataset import Dataset, ImuArrays
+from hybridnav.datasets.errors import ConfigError, FusionError
 from hybridnav.datasets.geometry import invert_T
 from hybridnav.datasets.groundtruth import StateTrajectory
 from hybridnav.datasets.simulate.gnss_fixes import read_gnss
-from hybridnav.pipeline.errors import ConfigError, FusionError
-from hybridnav.pipeline.stage import Stage, StageContext
+from hybridnav.stages.contract import Stage, StageContext
 from hybridnav.stages.fuse.config import FuseConfig
 from hybridnav.stages.fuse.diagnostics import scan_time_offset
 from hybridnav.stages.fuse.estimator import fuse
@@ -260,7 +260,6 @@ def run(ctx: StageContext) -> None:
 
 STAGE = Stage(
     name="fuse",
-    version="1",
     kinds=("navigation",),
     needs=("ingest",),
     outputs=OUTPUTS,

@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-from hybridnav.pipeline.stage import Stage
+from hybridnav.stages.contract import Stage
 from hybridnav.stages.map.config import MapConfig
 from hybridnav.stages.map.stage import run
 
 STAGE = Stage(
     name="map",
-    version="1",
     kinds=("navigation",),
     needs=("fuse",),
     outputs=("map.ply", "map_metrics.json"),

@@ -17,8 +17,8 @@ import open3d as o3d
 from hybridnav.datasets.dataset import Dataset
 from hybridnav.datasets.geometry import transform_points
 from hybridnav.datasets.pose_track import PoseTrack
+from hybridnav.datasets.progress import Progress
 from hybridnav.datasets.records import LaserScan
-from hybridnav.pipeline.stage import Progress
 from hybridnav.stages.map.shadows import veiling_mask
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import open3d as o3d
-from hybridnav.pipeline.errors import DatasetError
+from hybridnav.datasets.errors import DatasetError
 
 
 @dataclass(frozen=True)

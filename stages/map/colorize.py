@@ -23,9 +23,9 @@ import cv2
 import numpy as np
 from hybridnav.datasets.geometry import invert_T
 from hybridnav.datasets.pose_track import PoseTrack
+from hybridnav.datasets.progress import Progress
 from hybridnav.datasets.records import CameraFrame
 from hybridnav.datasets.sensors import CameraConfig
-from hybridnav.pipeline.stage import Progress
 from hybridnav.stages.map.config import MapConfig
 
 NEAR_M = 0.1

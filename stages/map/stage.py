@@ -19,10 +19,10 @@ from typing import Any
 import numpy as np
 from evo.core.geometry import umeyama_alignment
 from hybridnav.datasets.calibration_file import read_calibration
+from hybridnav.datasets.errors import ConfigError, DatasetError, StageError
 from hybridnav.datasets.groundtruth import StateTrajectory
 from hybridnav.datasets.pose_track import PoseTrack
-from hybridnav.pipeline.errors import ConfigError, DatasetError, StageError
-from hybridnav.pipeline.stage import StageContext
+from hybridnav.stages.contract import StageContext
 from hybridnav.stages.map.accumulate import Accumulated, BeamFilter, accumulate
 from hybridnav.stages.map.cloud import MapCloud, mesh_distance, remove_outliers, write_ply
 from hybridnav.stages.map.colorize import ColorStats, colorize

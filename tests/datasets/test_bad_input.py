@@ -17,12 +17,12 @@ import numpy as np
 import pytest
 import yaml
 from hybridnav.datasets.bag_writer import BagWriter
+from hybridnav.datasets.errors import DatasetError
 from hybridnav.datasets.inspect import inspect_dataset
 from hybridnav.datasets.open import open_dataset
 from hybridnav.datasets.records import LaserScan
 from hybridnav.datasets.topics import BagOptions
 from hybridnav.pipeline.cli import main
-from hybridnav.pipeline.errors import DatasetError
 
 
 def _error(path: Path, options: BagOptions | None = None) -> DatasetError:

@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from hybridnav.datasets.csvio import read_csv_blocks
+from hybridnav.datasets.errors import DatasetError
 from hybridnav.datasets.native_writer import FLOAT_FORMAT
-from hybridnav.pipeline.errors import DatasetError
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 

@@ -89,7 +89,7 @@ def test_merged_stream_in_time_order(native_template: tuple[Path, dict]) -> None
 def test_stream_is_lazy(native_copy: Path) -> None:
     """Blocks come one at a time: a problem at the end is met only when it is reached."""
     from hybridnav.datasets.csvio import read_csv_blocks
-    from hybridnav.pipeline.errors import DatasetError
+    from hybridnav.datasets.errors import DatasetError
 
     csv = native_copy / "imu0" / "data.csv"
     with open(csv, "a", encoding="utf-8") as fh:

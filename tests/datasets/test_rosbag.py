@@ -8,12 +8,12 @@ import cv2
 import numpy as np
 import pytest
 from hybridnav.datasets.bag_writer import BagWriter, export_bag
+from hybridnav.datasets.errors import ConfigError, DatasetError
 from hybridnav.datasets.inspect import inspect_dataset
 from hybridnav.datasets.native import open_native
 from hybridnav.datasets.open import dataset_format, open_dataset
 from hybridnav.datasets.records import LaserScan
 from hybridnav.datasets.topics import BagOptions, ImuNoise
-from hybridnav.pipeline.errors import ConfigError, DatasetError
 
 STORAGES = ["rosbag1", "sqlite3", "mcap"]
 CAMERAS = {  # topic -> (encoding, image channels, dtype)

@@ -5,8 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from hybridnav.datasets.errors import ConfigError, DatasetError
 from hybridnav.datasets.topics import BagOptions, TopicInfo, load_bag_options, select_topics
-from hybridnav.pipeline.errors import ConfigError, DatasetError
 
 BAG = Path("x.bag")
 IMU, SCAN, MULTI = (

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hybridnav.datasets.errors import ConfigError
 from hybridnav.datasets.urdf import load_urdf
-from hybridnav.pipeline.errors import ConfigError
 from scipy.spatial.transform import Rotation
 
 

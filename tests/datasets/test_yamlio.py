@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hybridnav.datasets.errors import DatasetError
 from hybridnav.datasets.geometry import make_T, so3_exp
 from hybridnav.datasets.sensors import (
     CameraConfig,
@@ -15,7 +16,6 @@ from hybridnav.datasets.sensors import (
     sensor_config_to_yaml,
 )
 from hybridnav.datasets.yamlio import dump_yaml, load_yaml, matrix_from_yaml
-from hybridnav.pipeline.errors import DatasetError
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 

@@ -149,7 +149,7 @@ def test_manifest_records_cost_duration_notes_and_config(make_dataset, tmp_path)
     assert manifests["summary"].data_duration_s == count.data_duration_s
     assert manifests["scan_stats"].config == {"scale": 1.0, "pause_s": 0.0, "marker": None}
     raw = json.loads(manifest_path(out / "nav", "count").read_text())
-    assert set(raw) >= {"stage", "version", "key", "inputs", "outputs", "cost", "notes"}
+    assert set(raw) >= {"stage", "code", "key", "inputs", "outputs", "cost", "notes"}
     assert set(raw["cost"]) == {"wall_s", "cpu_s", "peak_rss_mb"}
     assert raw["outputs"]["counts.json"] == _sha256(out / "nav" / "counts.json")
 

@@ -25,8 +25,9 @@ def test_help_is_instant_because_nothing_heavy_is_imported():
         "from hybridnav.pipeline.cli import main\n"
         "rc = main(['--help'])\n"
         "heavy = ('numpy', 'pydantic', 'distributed', 'dask', 'cv2', 'gtsam', 'open3d',"
-        " 'hybridnav.pipeline.runner', 'hybridnav.datasets')\n"
-        "print(sorted({m.split('.')[0] for m in sys.modules if m.startswith(heavy)}), rc)\n"
+        " 'hybridnav.pipeline.runner', 'hybridnav.datasets.', 'hybridnav.stages')\n"
+        "light = ('hybridnav.datasets.errors',)\n"
+        "print(sorted(m for m in sys.modules if m.startswith(heavy) and m not in light), rc)\n"
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert done.stdout.strip().splitlines()[-1] == "[] 0", done.stdout + done.stderr

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-from hybridnav.pipeline.errors import ConfigError
+from hybridnav.datasets.errors import ConfigError
 from hybridnav.pipeline.runner import run_job
 from runner_helpers import toy_specs
 

@@ -16,10 +16,10 @@ from pathlib import Path
 
 import numpy as np
 from hybridnav.datasets.dataset import Dataset
+from hybridnav.datasets.errors import DatasetError
 from hybridnav.datasets.open import open_dataset
 from hybridnav.pipeline.config import RunConfig
-from hybridnav.pipeline.errors import DatasetError
-from hybridnav.pipeline.stage import Stage, StageContext
+from hybridnav.stages.contract import Stage, StageContext
 from pydantic import BaseModel, ConfigDict
 
 
@@ -125,12 +125,9 @@ def _sloppy(ctx: StageContext) -> None:
         path.write_text(name)
 
 
-COUNT = Stage(
-    "count", "1", ("calibration", "navigation"), (), ("counts.json",), _count, CountConfig
-)
+COUNT = Stage("count", ("calibration", "navigation"), (), ("counts.json",), _count, CountConfig)
 SCAN_STATS = Stage(
     "scan_stats",
-    "1",
     ("calibration", "navigation"),
     ("count",),
     ("scan_stats.csv",),
@@ -139,14 +136,13 @@ SCAN_STATS = Stage(
 )
 SUMMARY = Stage(
     "summary",
-    "1",
     ("calibration", "navigation"),
     ("scan_stats", "calonly"),
     ("summary.json",),
     _summary,
     SummaryConfig,
 )
-CALONLY = Stage("calonly", "1", ("calibration",), ("count",), ("cal.txt",), _calonly, CalOnlyConfig)
+CALONLY = Stage("calonly", ("calibration",), ("count",), ("cal.txt",), _calonly, CalOnlyConfig)
 
 REGISTRY = {
     "count": "toy_stages:COUNT",
@@ -154,8 +150,6 @@ REGISTRY = {
     "calonly": "toy_stages:CALONLY",
     "summary": "toy_stages:SUMMARY",
 }
-SLOPPY = Stage(
-    "sloppy", "1", ("navigation",), ("count",), ("figures/*.png",), _sloppy, SloppyConfig
-)
+SLOPPY = Stage("sloppy", ("navigation",), ("count",), ("figures/*.png",), _sloppy, SloppyConfig)
 SLOPPY_REGISTRY = {"count": "toy_stages:COUNT", "sloppy": "toy_stages:SLOPPY"}
 OPENER = "toy_stages:open_toy"

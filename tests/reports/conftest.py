@@ -24,10 +24,10 @@ from hybridnav.datasets.native import open_native
 from hybridnav.datasets.native_writer import NativeWriter
 from hybridnav.datasets.sensors import CameraConfig, ImuConfig, LaserConfig
 from hybridnav.datasets.yamlio import dump_yaml, matrix_to_yaml
-from hybridnav.pipeline.stage import StageContext
 from hybridnav.pipeline.workspace import Cost, Manifest, write_manifest
 from hybridnav.reports.config import ReportConfig
 from hybridnav.reports.stage import STAGE
+from hybridnav.stages.contract import StageContext
 from hybridnav.stages.map.cloud import MapCloud, write_ply
 from scipy.spatial.transform import Rotation
 
@@ -157,7 +157,7 @@ def _manifest(out_dir: Path, stage: str, wall: float) -> None:
         out_dir,
         Manifest(
             stage=stage,
-            version="1",
+            code="0" * 64,
             key="0" * 64,
             inputs={},
             outputs={},

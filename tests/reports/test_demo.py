@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from hybridnav.datasets.native import open_native
-from hybridnav.pipeline.stage import StageContext
+from hybridnav.stages.contract import StageContext
 from hybridnav.stages.map import STAGE as MAP
 from hybridnav.stages.map import MapConfig
 

@@ -16,9 +16,9 @@ import pytest
 import yaml
 from hybridnav.datasets.geometry import is_rigid
 from hybridnav.datasets.groundtruth import read_stand_poses
-from hybridnav.pipeline.stage import StageContext
 from hybridnav.stages.calibrate import STAGE, CalibrateConfig
 from hybridnav.stages.calibrate.outputs import VIEW_COLUMNS
+from hybridnav.stages.contract import StageContext
 
 SPEC_KEYS = {"T_CL", "covariance", "method", "stand", "views", "residuals"}
 

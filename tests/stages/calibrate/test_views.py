@@ -7,10 +7,10 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from hybridnav.datasets.errors import CalibrationError
 from hybridnav.datasets.geometry import so3_exp
 from hybridnav.datasets.native import open_native
 from hybridnav.datasets.stands import Morozov2024Stand
-from hybridnav.pipeline.errors import CalibrationError
 from hybridnav.stages.calibrate.calibrate import calibrate_dataset
 from hybridnav.stages.calibrate.config import CalibrateConfig
 from hybridnav.stages.calibrate.joint import calibrate_joint

@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from hybridnav.datasets.native import open_native
-from hybridnav.pipeline.stage import StageContext
+from hybridnav.stages.contract import StageContext
 from hybridnav.stages.fuse import STAGE
 from hybridnav.stages.fuse.config import FuseConfig
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 from hybridnav.datasets.open import open_dataset
 from hybridnav.datasets.topics import BagOptions
-from hybridnav.pipeline.stage import StageContext
+from hybridnav.stages.contract import StageContext
 from hybridnav.stages.fuse import STAGE
 from hybridnav.stages.fuse.config import FuseConfig
 

@@ -124,7 +124,7 @@ def test_nominal_extrinsic_is_used_with_a_note(sim_session: Path, tmp_path: Path
 
 @pytest.mark.parametrize("what", ["imu"])
 def test_dataset_without_imu_is_a_fusion_error(sim_session: Path, tmp_path: Path, what: str):
-    from hybridnav.pipeline.errors import FusionError
+    from hybridnav.datasets.errors import FusionError
 
     ds = _variant(sim_session, tmp_path, lambda d: shutil.rmtree(d / "imu0"))
     with pytest.raises(FusionError, match="no IMU"):

@@ -6,8 +6,8 @@ import gtsam
 import numpy as np
 import pytest
 from fuse_synthetic import GRAVITY, scenario_imu
+from hybridnav.datasets.errors import FusionError
 from hybridnav.datasets.gnss import GnssFixes
-from hybridnav.pipeline.errors import FusionError
 from hybridnav.stages.fuse.config import FuseConfig
 from hybridnav.stages.fuse.estimator import fuse
 from hybridnav.stages.fuse.interface import FusionInputs

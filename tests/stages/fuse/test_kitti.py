@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hybridnav.datasets.errors import DatasetError, FusionError
 from hybridnav.datasets.kitti import GPS_FILE, IMU_FILE, METADATA_FILE, example_file, read_kitti
-from hybridnav.pipeline.errors import DatasetError, FusionError
 from hybridnav.stages.fuse.kitti_run import KITTI_CONFIG, fuse_kitti, with_outage
 
 OUTAGE_START_S, OUTAGE_LENGTH_S = 200.0, 30.0

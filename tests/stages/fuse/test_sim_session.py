@@ -10,7 +10,7 @@ from evo import main_ape
 from evo.core.metrics import PoseRelation
 from evo.tools import file_interface
 from fuse_run import NOISE_FREE, run_fuse
-from hybridnav.pipeline.errors import FusionError
+from hybridnav.datasets.errors import FusionError
 from hybridnav.stages.fuse.metrics import associate
 
 

@@ -26,7 +26,7 @@ import open3d as o3d
 import pytest
 from hybridnav.datasets.open import open_dataset
 from hybridnav.datasets.topics import BagOptions
-from hybridnav.pipeline.stage import StageContext
+from hybridnav.stages.contract import StageContext
 from hybridnav.stages.fuse import STAGE as FUSE
 from hybridnav.stages.fuse.config import FuseConfig
 from hybridnav.stages.map import STAGE as MAP

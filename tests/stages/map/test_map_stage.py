@@ -14,7 +14,7 @@ from hybridnav.datasets.groundtruth import StateTrajectory
 from hybridnav.datasets.native import open_native
 from hybridnav.datasets.native_writer import GroundTruthWriter
 from hybridnav.datasets.simulate.raycast import cast
-from hybridnav.pipeline.stage import StageContext
+from hybridnav.stages.contract import StageContext
 from hybridnav.stages.map import STAGE, MapConfig
 from hybridnav.stages.map.cloud import mesh_distance, read_ply
 from hybridnav.stages.map.colorize import normalised_bounds, project, zbuffer

@@ -1,4 +1,4 @@
-"""The contract between the runner and a stage.
+"""The contract between the runner and a stage (docs/interfaces.md).
 
 A stage is a pure function of its inputs and its config: it reads the
 dataset (and the outputs of the stages it needs, from ``ctx.out_dir``) and
@@ -14,29 +14,23 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Protocol
 
 from hybridnav.datasets.dataset import Dataset
+from hybridnav.datasets.progress import Progress, no_progress
 from pydantic import BaseModel
 
 
-class Progress:
-    """Progress of one long step, reported to whatever the runner shows (rich bars, logs).
+class RunSections(Protocol):
+    """What a stage may ask of the whole run config: one stage's section by name.
 
-    Stages call ``ctx.progress(total, description)`` to get one of these and then
-    ``advance()``; the default does nothing, so library calls outside the runner
-    need no set-up.
+    The runner's ``RunConfig`` satisfies it; stages type against this protocol so that
+    they never import the runner (the layers run one way, docs/development.md).
     """
 
-    def advance(self, steps: int = 1) -> None:
-        """Mark ``steps`` more units of work done."""
-
-    def close(self) -> None:
-        """The step is finished."""
-
-
-def no_progress(total: int, description: str) -> Progress:
-    """A progress factory that reports nothing."""
-    return Progress()
+    def section(self, stage: str) -> BaseModel:
+        """The config section of ``stage``."""
+        ...
 
 
 @dataclass
@@ -73,8 +67,6 @@ class Stage:
 
     Attributes:
         name: short name used by ``--stages`` and in the config file.
-        version: bumped whenever the stage's outputs change for the same inputs,
-            so that cached outputs of an older version are recomputed.
         kinds: dataset kinds (``calibration``, ``navigation``) the stage applies to.
         needs: stages whose outputs this one reads (they run first, their cache
             keys enter this one's).
@@ -85,7 +77,6 @@ class Stage:
     """
 
     name: str
-    version: str
     kinds: tuple[str, ...]
     needs: tuple[str, ...]
     outputs: tuple[str, ...]
