@@ -1,1 +1,1 @@
-"""Benchmarks: ``bench_<area>.py`` modules, each runnable alone; ``python -m hybridnav.benchmarks`` all."""
+"""Benchmarks (``hybridnav.benchmarks``): ``bench_<area>.py`` modules, each runnable alone."""

@@ -1,4 +1,4 @@
-"""Run every benchmark: ``.venv/bin/python -m hybridnav.benchmarks [-k TEXT] [--list]`` from the repo root.
+"""Run every benchmark: ``.venv/bin/python -m hybridnav.benchmarks [-k TEXT] [--list]``.
 
 Each ``benchmarks/bench_*.py`` runs as its own ``python -m hybridnav.benchmarks.<name>``
 process, one after the other (they measure time and memory, so they must not

@@ -1,6 +1,6 @@
 """Cost and fidelity of the calibration-session simulator.
 
-Usage: ``.venv/bin/python -m hybridnav.benchmarks.bench_simulate_calibration [--views 20] [--cores 1]``
+Usage: ``python -m hybridnav.benchmarks.bench_simulate_calibration [--views 20] [--cores 1]``
 
 In one run:
 
