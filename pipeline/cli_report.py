@@ -19,8 +19,9 @@ def report(
 ) -> None:
     """Rebuild report.html, report.md, metrics.json, the CSVs and recording.rrd of every
     dataset in OUT from its stage outputs, without recomputing any stage."""
-    from hybridnav.reports.rebuild import dataset_folders, rebuild
+    from hybridnav.pipeline.rebuild import dataset_folders, rebuild
 
     console = Console()
     for folder in dataset_folders(out):
-        console.print(f"{folder.name}: {rebuild(folder)}", markup=False, soft_wrap=True)
+        rebuild(folder)
+        console.print(f"{folder.name}: {folder / 'report.html'}", markup=False, soft_wrap=True)

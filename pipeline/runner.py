@@ -40,7 +40,7 @@ from hybridnav.pipeline.workspace import (
     read_manifest,
     write_manifest,
 )
-from hybridnav.stages.contract import Stage, StageContext
+from hybridnav.stages.contract import Stage, StageContext, StageRecord
 
 DEFAULT_OPENER = "hybridnav.stages.ingest:open_for_run"
 """``"module:function"`` with signature ``(path: Path, config: RunConfig) -> Dataset``."""
@@ -58,6 +58,9 @@ class JobSpec:
         calibration: the ``--calibration`` file, if any.
         registry: the stage registry, ``(name, "module:STAGE")`` in run order.
         opener: ``"module:function"`` that opens the dataset.
+        rebuild: run the selected stages again whatever their keys, and take every other
+            planned stage as it is on disk (its manifest), never recomputing it:
+            ``hybridnav report OUT``.  The run's ``config.yaml`` is left as it is.
     """
 
     dataset: str
@@ -67,6 +70,7 @@ class JobSpec:
     calibration: str | None = None
     registry: tuple[tuple[str, str], ...] = tuple(STAGES.items())
     opener: str = DEFAULT_OPENER
+    rebuild: bool = False
 
 
 StageStatus = Literal["run", "cached", "failed"]
@@ -144,37 +148,60 @@ class _Job:
         self.keys: dict[str, str] = {}
         self.duration: float | None = None
         self.skipped = 0
+        self.records: list[StageRecord] = []
 
     def run(self, ds: Dataset, out_dir: Path, plan: Plan) -> None:
         """Run or reuse every planned stage (the caller holds the folder's lock)."""
         clear_work(out_dir)
-        write_text(out_dir / CONFIG_YAML, config_to_yaml(self.config))
+        if not self.spec.rebuild:
+            write_text(out_dir / CONFIG_YAML, config_to_yaml(self.config))
         root = Path(self.spec.dataset)
         out = Path(self.spec.out).resolve()
         exclude = out if out.is_relative_to(root.resolve()) else None
         base = {"dataset": dataset_fingerprint(root, exclude)}
         if self.calibration is not None:
             base["calibration"] = file_sha256(self.calibration)
+        selected = set(self.spec.stages or ())
         for stage in plan.stages:
+            previous = read_manifest(out_dir, stage.name)
+            intact = previous is not None and outputs_intact(out_dir, previous)
+            if self.spec.rebuild and stage.name not in selected:
+                # Taken as it is on disk (or left out when it never completed).
+                if previous is not None and intact:
+                    self.keys[stage.name] = previous.key
+                    self.reporter.stage_started(stage.name)
+                    self._reuse(previous)
+                continue
             inputs = {"config": config_hash(self.config.section(stage.name)), **base}
-            inputs.update({f"stage:{n}": self.keys[n] for n in plan.needs[stage.name]})
+            needs = [n for n in plan.needs[stage.name] if n in self.keys]
+            inputs.update({f"stage:{n}": self.keys[n] for n in needs})
             code = code_digest(stage.run.__module__)
             self.keys[stage.name] = stage_key(stage.name, code, inputs)
             self.reporter.stage_started(stage.name)
-            previous = read_manifest(out_dir, stage.name)
-            if (
-                previous is not None
-                and previous.key == self.keys[stage.name]
-                and outputs_intact(out_dir, previous)
-            ):
+            fresh = previous is not None and previous.key == self.keys[stage.name]
+            if not self.spec.rebuild and intact and fresh:
                 self._reuse(previous)
                 continue
             self._execute(stage, ds, out_dir, code, inputs, previous)
+
+    def _record(self, manifest: Manifest) -> None:
+        cost = manifest.cost
+        self.records.append(
+            StageRecord(
+                stage=manifest.stage,
+                wall_s=cost.wall_s,
+                cpu_s=cost.cpu_s,
+                peak_rss_mb=cost.peak_rss_mb,
+                data_duration_s=manifest.data_duration_s,
+                notes=tuple(manifest.notes),
+            )
+        )
 
     def _reuse(self, manifest: Manifest) -> None:
         if manifest.data_duration_s is not None:
             self.duration = manifest.data_duration_s
         self.skipped = max(self.skipped, manifest.skipped_records)
+        self._record(manifest)
         self.outcomes.append(StageOutcome(manifest.stage, "cached", 0.0, tuple(manifest.notes)))
         self.reporter.stage_finished(manifest.stage, "cached")
 
@@ -196,6 +223,7 @@ class _Job:
             calibration=self.calibration,
             progress=self.reporter.progress,
             data_duration_s=self.duration,
+            earlier=tuple(self.records),
         )
         try:
             with CostMeter() as meter:
@@ -210,21 +238,20 @@ class _Job:
             raise
         self.duration = ctx.data_duration_s if ctx.data_duration_s is not None else self.duration
         self.skipped = max(self.skipped, len(ds.skips))
-        write_manifest(
-            out_dir,
-            Manifest(
-                stage=stage.name,
-                code=code,
-                key=self.keys[stage.name],
-                inputs=inputs,
-                outputs=outputs,
-                cost=meter.cost,
-                config=ctx.config.model_dump(mode="json"),
-                data_duration_s=self.duration,
-                notes=list(ctx.notes),
-                skipped_records=self.skipped,
-            ),
+        manifest = Manifest(
+            stage=stage.name,
+            code=code,
+            key=self.keys[stage.name],
+            inputs=inputs,
+            outputs=outputs,
+            cost=meter.cost,
+            config=ctx.config.model_dump(mode="json"),
+            data_duration_s=self.duration,
+            notes=list(ctx.notes),
+            skipped_records=self.skipped,
         )
+        write_manifest(out_dir, manifest)
+        self._record(manifest)
         self.outcomes.append(StageOutcome(stage.name, "run", meter.cost.wall_s, tuple(ctx.notes)))
         self.reporter.stage_finished(stage.name, "run")
 

@@ -9,6 +9,7 @@ the figures need.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -26,6 +27,7 @@ from hybridnav.reports.trajectory import (
     evaluate,
     read_tum,
 )
+from hybridnav.stages.contract import StageRecord
 from hybridnav.stages.map.cloud import MapCloud, read_ply
 
 TRAJECTORIES = {
@@ -101,13 +103,21 @@ def _calibration(c: Collected, ds: Dataset) -> dict[str, Any] | None:
 
 
 def collect(
-    out_dir: Path, ds: Dataset, calibration: Path | None, config: ReportConfig
+    out_dir: Path,
+    ds: Dataset,
+    calibration: Path | None,
+    config: ReportConfig,
+    earlier: Sequence[StageRecord] = (),
 ) -> Collected:
-    """Read and evaluate every output of ``OUT/<dataset>/`` the report shows."""
+    """Read and evaluate every output of ``OUT/<dataset>/`` the report shows.
+
+    Args:
+        earlier: the runner's records of the stages before the report (costs, notes).
+    """
     gt = ds.ground_truth
     c = Collected(out_dir=out_dir, metrics={})
     c.calibration_dir = calibration_dir(out_dir, ds.info.kind, calibration)
-    c.notes = stage_notes(out_dir)
+    c.notes = stage_notes(earlier)
     map_metrics = read_json(out_dir / "map_metrics.json")
     if (out_dir / "map.ply").is_file():
         c.cloud = read_ply(out_dir / "map.ply")
@@ -127,7 +137,7 @@ def collect(
         "fusion": read_json(out_dir / "fuse_metrics.json"),
         "trajectory": _trajectories(c, config),
         "map": map_metrics,
-        "cost": cost_table(out_dir),
+        "cost": cost_table(earlier),
         "notes": c.notes,
     }
     return c

@@ -12,13 +12,13 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from hybridnav.datasets.errors import StageError
-from hybridnav.pipeline.registry import STAGES
-from hybridnav.pipeline.workspace import read_manifests
+from hybridnav.stages.contract import StageRecord
 
 
 def read_json(path: Path) -> Any:
@@ -49,30 +49,25 @@ def dumps(metrics: dict[str, Any]) -> str:
     return json.dumps(plain(metrics), indent=2, allow_nan=False) + "\n"
 
 
-def cost_table(out_dir: Path) -> dict[str, dict[str, float | None]]:
-    """Wall and CPU time, peak memory and time over real time of every stage that ran.
+def cost_table(records: Sequence[StageRecord]) -> dict[str, dict[str, float | None]]:
+    """Wall and CPU time, peak memory and time over real time of every stage before the report.
 
-    Read from the manifests the runner wrote, in run order; the report stage's own cost is
-    not known while it runs (its manifest is written after it), so it appears only when a
-    later report reads an earlier run's report manifest.
+    From the runner's records of this job (``StageContext.earlier``), in run order; the
+    report stage's own cost is not known while it runs.
     """
     table: dict[str, dict[str, float | None]] = {}
-    manifests = read_manifests(out_dir)
-    order = [s for s in STAGES if s in manifests] + sorted(set(manifests) - set(STAGES))
-    for stage in order:
-        manifest = manifests[stage]
-        duration = manifest.data_duration_s
-        cost = manifest.cost
-        table[stage] = {
-            "wall_s": cost.wall_s,
-            "cpu_s": cost.cpu_s,
-            "peak_rss_mb": cost.peak_rss_mb,
+    for record in records:
+        duration = record.data_duration_s
+        table[record.stage] = {
+            "wall_s": record.wall_s,
+            "cpu_s": record.cpu_s,
+            "peak_rss_mb": record.peak_rss_mb,
             "data_duration_s": duration,
-            "time_over_real_time": cost.wall_s / duration if duration else None,
+            "time_over_real_time": record.wall_s / duration if duration else None,
         }
     return table
 
 
-def stage_notes(out_dir: Path) -> dict[str, list[str]]:
-    """Notes (warnings, skipped counts) every stage left in its manifest."""
-    return {stage: list(m.notes) for stage, m in read_manifests(out_dir).items() if m.notes}
+def stage_notes(records: Sequence[StageRecord]) -> dict[str, list[str]]:
+    """Notes (warnings, skipped counts) every earlier stage of the job left."""
+    return {r.stage: list(r.notes) for r in records if r.notes}

@@ -27,7 +27,7 @@ def run(ctx: StageContext) -> None:
     if not isinstance(config, ReportConfig):
         raise StageError(f"report stage given a {type(config).__name__}, not a ReportConfig")
     ds = ctx.dataset
-    c = collect(ctx.out_dir, ds, ctx.calibration, config)
+    c = collect(ctx.out_dir, ds, ctx.calibration, config, ctx.earlier)
     out = ctx.work_dir
     sections = build_sections(c, out, config)
     files = [("metrics.json", "metrics.json"), ("report.md", "report.md")]

@@ -33,6 +33,22 @@ class RunSections(Protocol):
         ...
 
 
+@dataclass(frozen=True)
+class StageRecord:
+    """What the runner knows of a stage that ran, or was reused, earlier in the same job.
+
+    The report shows these (costs, notes) without reading the runner's manifests itself:
+    a stage sees the run only through its context.
+    """
+
+    stage: str
+    wall_s: float
+    cpu_s: float
+    peak_rss_mb: float
+    data_duration_s: float | None
+    notes: tuple[str, ...] = ()
+
+
 @dataclass
 class StageContext:
     """Everything a stage may use.
@@ -49,6 +65,7 @@ class StageContext:
         data_duration_s: time span of the dataset's records in seconds, once a stage
             has measured it (the ingest stage sets it; later stages may read it); the
             runner stores it in every manifest for the report's time-over-real-time.
+        earlier: the stages of this job before this one (run or reused), in run order.
     """
 
     dataset: Dataset
@@ -59,6 +76,7 @@ class StageContext:
     progress: Callable[[int, str], Progress] = no_progress
     notes: list[str] = field(default_factory=list)
     data_duration_s: float | None = None
+    earlier: tuple[StageRecord, ...] = ()
 
 
 @dataclass(frozen=True)

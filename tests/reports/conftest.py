@@ -24,10 +24,9 @@ from hybridnav.datasets.native import open_native
 from hybridnav.datasets.native_writer import NativeWriter
 from hybridnav.datasets.sensors import CameraConfig, ImuConfig, LaserConfig
 from hybridnav.datasets.yamlio import dump_yaml, matrix_to_yaml
-from hybridnav.pipeline.workspace import Cost, Manifest, write_manifest
 from hybridnav.reports.config import ReportConfig
 from hybridnav.reports.stage import STAGE
-from hybridnav.stages.contract import StageContext
+from hybridnav.stages.contract import StageContext, StageRecord
 from hybridnav.stages.map.cloud import MapCloud, write_ply
 from scipy.spatial.transform import Rotation
 
@@ -152,20 +151,11 @@ def _calibration(folder: Path) -> Path:
     return folder / "calibration.yaml"
 
 
-def _manifest(out_dir: Path, stage: str, wall: float) -> None:
-    write_manifest(
-        out_dir,
-        Manifest(
-            stage=stage,
-            code="0" * 64,
-            key="0" * 64,
-            inputs={},
-            outputs={},
-            cost=Cost(wall_s=wall, cpu_s=1.5 * wall, peak_rss_mb=100.0 + wall),
-            data_duration_s=2.0,
-            notes=[f"{stage} note"],
-        ),
-    )
+EARLIER = tuple(
+    StageRecord(stage, wall, 1.5 * wall, 100.0 + wall, 2.0, (f"{stage} note",))
+    for stage, wall in (("ingest", 0.5), ("fuse", 3.0), ("map", 1.0))
+)
+"""What the runner would hand the report stage of the handmade run."""
 
 
 def _outputs(ds_root: Path, out_dir: Path) -> None:
@@ -210,8 +200,6 @@ def _outputs(ds_root: Path, out_dir: Path) -> None:
             }
         )
     )
-    for stage, wall in (("ingest", 0.5), ("fuse", 3.0), ("map", 1.0)):
-        _manifest(out_dir, stage, wall)
 
 
 def build_report(run: Run, config: ReportConfig | None = None) -> None:
@@ -225,6 +213,7 @@ def build_report(run: Run, config: ReportConfig | None = None) -> None:
         work_dir=work,
         config=config or ReportConfig(),
         calibration=run.calibration,
+        earlier=EARLIER,
     )
     STAGE.run(ctx)
     for path in sorted(p for p in work.rglob("*") if p.is_file()):

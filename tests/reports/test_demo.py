@@ -6,7 +6,6 @@ import json
 import re
 from pathlib import Path
 
-import numpy as np
 import pytest
 from hybridnav.datasets.native import open_native
 from hybridnav.stages.contract import StageContext
@@ -169,13 +168,16 @@ def test_demo_map_accuracy(demo_run: DemoRun, tmp_path: Path) -> None:
 
 
 def test_report_rebuild(demo_run: DemoRun) -> None:
-    """``hybridnav report OUT`` rebuilds from the stage outputs: same figures, and now the
-    report stage's own cost from the demo's report manifest."""
+    """``hybridnav report OUT`` rebuilds through the runner from the stage outputs: the same
+    figures, and a report manifest keyed as ``hybridnav run`` keys it."""
     import subprocess
     import sys
 
+    from hybridnav.pipeline.workspace import read_manifest
+
     out = demo_run.out / "demo-navigation"
     before = json.loads((out / "metrics.json").read_text())
+    key = read_manifest(out, "report").key
     exe = Path(sys.executable).parent / "hybridnav"
     done = subprocess.run(
         [str(exe), "report", str(demo_run.out)],
@@ -186,7 +188,6 @@ def test_report_rebuild(demo_run: DemoRun) -> None:
     )
     assert done.returncode == 0, done.stderr[-2000:]
     after = json.loads((out / "metrics.json").read_text())
-    assert "report" in after["cost"] and "report" not in before["cost"]
-    for key in ("trajectory", "map", "calibration", "fusion", "inspect"):
-        assert after[key] == before[key], key
-    assert np.isclose(after["cost"]["map"]["wall_s"], before["cost"]["map"]["wall_s"])
+    for key_ in ("trajectory", "map", "calibration", "fusion", "inspect", "cost"):
+        assert after[key_] == before[key_], key_
+    assert read_manifest(out, "report").key == key
