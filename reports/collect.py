@@ -20,23 +20,12 @@ from hybridnav.datasets.dataset import Dataset
 from hybridnav.reports import calibration as calib
 from hybridnav.reports.config import ReportConfig
 from hybridnav.reports.metrics import cost_table, read_json, stage_notes
-from hybridnav.reports.trajectory import (
-    Consistency,
-    EstimateEval,
-    consistency,
-    evaluate,
-    read_tum,
-)
 from hybridnav.stages.contract import StageRecord
+from hybridnav.stages.fuse.evaluate import TRAJECTORIES, evaluate_outputs
+from hybridnav.stages.fuse.metrics import Consistency, TrajectoryErrors, read_tum
 from hybridnav.stages.map.cloud import MapCloud, read_ply
 
-TRAJECTORIES = {
-    "gt": "trajectory_gt.tum",
-    "fused": "trajectory_fused.tum",
-    "imu_only": "trajectory_imu_only.tum",
-}
 FUSED_DENSE = "trajectory_fused_dense.tum"
-FUSED_COV = "trajectory_fused_cov.csv"
 
 
 @dataclass
@@ -47,7 +36,7 @@ class Collected:
     metrics: dict[str, Any]
     paths: dict[str, np.ndarray] = field(default_factory=dict)
     """(N, 3) positions of each trajectory for the top view."""
-    evals: list[EstimateEval] = field(default_factory=list)
+    evals: list[TrajectoryErrors] = field(default_factory=list)
     consistency: Consistency | None = None
     calibration_dir: Path | None = None
     estimates: list[calib.Estimate] = field(default_factory=list)
@@ -65,28 +54,26 @@ def calibration_dir(out_dir: Path, kind: str, calibration: Path | None) -> Path 
     return None
 
 
-def _trajectories(c: Collected, config: ReportConfig) -> dict[str, Any] | None:
+def _trajectories(
+    c: Collected, config: ReportConfig, fusion: dict[str, Any] | None
+) -> dict[str, Any] | None:
+    """The trajectory files and their evaluation: the same function, on the same files, as
+    the fuse stage's ``evaluation`` (``stages.fuse.evaluate``), so the two agree exactly."""
     found = {n: c.out_dir / f for n, f in TRAJECTORIES.items() if (c.out_dir / f).is_file()}
     if not found:
         return None
-    trajs = {n: read_tum(p) for n, p in found.items()}
+    for name, path in found.items():
+        c.paths[name] = np.asarray(read_tum(path).positions_xyz)
     dense = c.out_dir / FUSED_DENSE
-    for name, traj in trajs.items():
-        c.paths[name] = np.asarray(traj.positions_xyz)
     if dense.is_file():
         c.paths["fused"] = np.asarray(read_tum(dense).positions_xyz)
     out: dict[str, Any] = {"files": {n: p.name for n, p in found.items()}}
-    if "gt" not in trajs:
-        return out
-    for name in ("fused", "imu_only"):
-        if name in trajs:
-            ev = evaluate(name, trajs["gt"], trajs[name], config.rpe_segments_m)
-            if ev is not None:
-                c.evals.append(ev)
-                out[name] = ev.summary
-    if "fused" in trajs and (c.out_dir / FUSED_COV).is_file():
-        c.consistency = consistency(trajs["gt"], trajs["fused"], c.out_dir / FUSED_COV)
-        out["consistency"] = c.consistency.summary if c.consistency is not None else None
+    gauge = (fusion or {}).get("world_frame") == "gauge"
+    evaluation = evaluate_outputs(c.out_dir, gauge, config.rpe_segments_m)
+    if evaluation is not None:
+        c.evals = evaluation.estimates
+        c.consistency = evaluation.consistency
+        out.update(evaluation.summary())
     return out
 
 
@@ -119,6 +106,10 @@ def collect(
     c.calibration_dir = calibration_dir(out_dir, ds.info.kind, calibration)
     c.notes = stage_notes(earlier)
     map_metrics = read_json(out_dir / "map_metrics.json")
+    fusion = read_json(out_dir / "fuse_metrics.json")
+    if fusion is not None:
+        # Its evaluation is the report's ``trajectory`` section: one figure, one place.
+        fusion = {k: v for k, v in fusion.items() if k != "evaluation"}
     if (out_dir / "map.ply").is_file():
         c.cloud = read_ply(out_dir / "map.ply")
     c.metrics = {
@@ -134,8 +125,8 @@ def collect(
         },
         "inspect": read_json(out_dir / "inspect.json"),
         "calibration": _calibration(c, ds),
-        "fusion": read_json(out_dir / "fuse_metrics.json"),
-        "trajectory": _trajectories(c, config),
+        "fusion": fusion,
+        "trajectory": _trajectories(c, config, fusion),
         "map": map_metrics,
         "cost": cost_table(earlier),
         "notes": c.notes,

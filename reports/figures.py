@@ -3,7 +3,7 @@
 Every function takes plain arrays or the report's evaluation objects and returns
 a ``Figure``; ``save`` writes it.  Figures are made with matplotlib's object API
 on an Agg canvas (no ``pyplot``, so no global state and no display needed).
-Nothing here computes a metric: the numbers come from ``reports.trajectory``,
+Nothing here computes a metric: the numbers come from ``stages.fuse.metrics``,
 ``reports.calibration`` and the stages' JSON.
 """
 
@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 from hybridnav.datasets.errors import StageError
 from hybridnav.reports.document import FigureRef
-from hybridnav.reports.trajectory import Consistency, EstimateEval
+from hybridnav.stages.fuse.metrics import Consistency, TrajectoryErrors
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
@@ -90,7 +90,7 @@ def trajectory_top(paths: dict[str, np.ndarray]) -> Figure:
     return fig
 
 
-def error_over_time(evals: list[EstimateEval]) -> Figure:
+def error_over_time(evals: list[TrajectoryErrors]) -> Figure:
     """Position error (after SE(3) alignment) of every estimate over time, log scale."""
     fig, ax = _figure()
     t0 = min(float(e.t_s[0]) for e in evals)
@@ -132,7 +132,7 @@ def error_envelope(c: Consistency) -> Figure:
     return fig
 
 
-def rpe_bars(evals: list[EstimateEval]) -> Figure:
+def rpe_bars(evals: list[TrajectoryErrors]) -> Figure:
     """RPE (RMSE of the translation part) per segment length, per estimate."""
     fig, ax = _figure(6.5, 3.6)
     segments = list(evals[0].summary["rpe_m"])
@@ -159,9 +159,9 @@ def nees_plot(c: Consistency) -> Figure:
     """Pose NEES of every fused keyframe with the 95 % chi-square bounds (6 DoF)."""
     fig, ax = _figure()
     t = c.t_s - c.t_s[0]
-    lo, hi = c.summary["interval_95_two_sided"]
+    lo, hi = c.summary["two_sided_95"]
     ax.semilogy(t, np.maximum(c.nees, 1e-3), ".", ms=3, color=COLORS["fused"], label="NEES")
-    ax.axhline(c.summary["bound_95_one_sided"], color="k", ls="--", lw=1, label="95 % bound")
+    ax.axhline(c.summary["bound_95"], color="k", ls="--", lw=1, label="95 % bound")
     ax.axhspan(lo, hi, color="#999999", alpha=0.15, label="95 % interval")
     ax.axhline(6.0, color="#555555", lw=0.8, label="expected (6)")
     ax.set_xlabel("time (s)")

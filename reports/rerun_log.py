@@ -43,7 +43,7 @@ from hybridnav.datasets.sensors import CameraConfig
 from hybridnav.datasets.stands import CheckerboardStand, Morozov2024Stand, RingStand
 from hybridnav.reports.collect import Collected
 from hybridnav.reports.config import ReportConfig
-from hybridnav.reports.trajectory import read_tum
+from hybridnav.stages.fuse.metrics import read_tum
 from hybridnav.stages.map.extrinsics import laser_mounts
 from matplotlib import colormaps
 

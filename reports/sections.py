@@ -106,12 +106,12 @@ def trajectory_section(c: Collected, fw: FigureWriter) -> Section | None:
                 (
                     fig.LABELS[e.name],
                     fmt(s["poses"]),
-                    fmt(s["path_length_m"], 4),
-                    fmt(s["ate_aligned_m"]["rmse"], 3),
-                    fmt(s["ate_aligned_pct"], 3),
-                    fmt(s["ate_unaligned_m"]["rmse"], 3),
+                    fmt(s["distance_m"], 4),
+                    fmt(s["ate_se3"]["rmse"], 3),
+                    fmt(s["ate_se3_percent"], 3),
+                    fmt(s["ate_unaligned"]["rmse"], 3),
                     *rpe,
-                    fmt(s["drift_pct"], 3),
+                    fmt(s["drift_percent"], 3),
                     fmt(s["final_error_m"], 3),
                 )
             )
@@ -129,7 +129,8 @@ def trajectory_section(c: Collected, fw: FigureWriter) -> Section | None:
                     "final error (m)",
                 ),
                 tuple(rows),
-                "evo: poses associated within 10 ms; ATE = RMSE of the position error after "
+                "evo: the truth interpolated at each pose's time; ATE = RMSE of the position "
+                "error after "
                 "SE(3) Umeyama alignment (and without); RPE = RMSE of the translation part over "
                 "consecutive segments of that length; drift = final error / length.",
             )
@@ -166,12 +167,12 @@ def trajectory_section(c: Collected, fw: FigureWriter) -> Section | None:
         s = cons.summary
         blocks.append(
             Paragraph(
-                f"NEES (6 DoF) over {s['poses']} keyframes: mean {fmt(s['nees_mean'], 3)} "
-                f"(6 expected); {fmt(100 * s['fraction_below_95'], 3)} % below the 95 % bound "
-                f"{fmt(s['bound_95_one_sided'], 4)}, "
-                f"{fmt(100 * s['fraction_in_interval_95'], 3)} % inside the two-sided 95 % "
+                f"NEES (6 DoF) over {s['evaluated']} keyframes: mean {fmt(s['mean'], 3)} "
+                f"(6 expected); {fmt(100 * s['fraction_inside_95'], 3)} % below the 95 % bound "
+                f"{fmt(s['bound_95'], 4)}, "
+                f"{fmt(100 * s['fraction_in_two_sided_95'], 3)} % inside the two-sided 95 % "
                 "interval; position NEES mean "
-                f"{fmt(s['nees_position_mean'], 3)} (3 expected)."
+                f"{fmt(s['position_mean'], 3)} (3 expected)."
             )
         )
         blocks.append(fw.add("nees", lambda: fig.nees_plot(cons), "NEES of the fused keyframes."))

@@ -1,54 +1,83 @@
 """Accuracy of a fused session against its ground truth, and its scan-matching residuals.
 
-Both trajectories are compared at the keyframe times (the truth interpolated
-there), so that the fused keyframes and the IMU-only baseline are
-judged on exactly the same poses.
+``evaluate_outputs`` judges the trajectories as they are written (the TUM files of
+``OUT/<dataset>/``), with ``stages.fuse.metrics``: the fuse stage calls it on its
+work folder for ``fuse_metrics.json`` and the report calls it on the output folder
+for its figures, so both show one figure for each trajectory, equal to what evo
+computes on the same files.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
 import numpy as np
-from hybridnav.datasets.groundtruth import StateTrajectory
-from hybridnav.stages.fuse.interface import FusionResult
 from hybridnav.stages.fuse.metrics import (
-    gauge_alignment,
-    nees,
-    to_evo,
-    trajectory_metrics,
+    RPE_DELTAS_M,
+    Consistency,
+    TrajectoryErrors,
+    consistency,
+    evaluate,
+    read_tum,
 )
 
+TRAJECTORIES = {
+    "gt": "trajectory_gt.tum",
+    "fused": "trajectory_fused.tum",
+    "imu_only": "trajectory_imu_only.tum",
+}
+"""The trajectory files of a fuse output, by role."""
+FUSED_COV = "trajectory_fused_cov.csv"
 
-def evaluate(result: FusionResult, states: StateTrajectory, shared_frame: bool) -> dict:
-    """Fused and IMU-only metrics, their ratio, and the NEES of the fused keyframes.
+
+@dataclass
+class Evaluation:
+    """The figures of every estimate of one output folder, and the fused consistency."""
+
+    estimates: list[TrajectoryErrors] = field(default_factory=list)
+    consistency: Consistency | None = None
+    gauge: bool = False
+
+    def summary(self) -> dict[str, Any]:
+        """The ``evaluation`` block of ``fuse_metrics.json`` (and ``trajectory`` of metrics)."""
+        out: dict[str, Any] = {e.name: e.summary for e in self.estimates}
+        out["alignment_for_unaligned"] = "first yaw+pos" if self.gauge else "none (shared frame)"
+        by_name = {e.name: e.summary for e in self.estimates}
+        if "fused" in by_name and "imu_only" in by_name:
+            a = by_name["fused"]["ate_se3"]["rmse"]
+            b = by_name["imu_only"]["ate_se3"]["rmse"]
+            out["imu_only_over_fused_ate"] = b / a if a > 0 else None
+        if self.consistency is not None:
+            out["nees"] = self.consistency.summary
+        return out
+
+
+def evaluate_outputs(
+    folder: Path, gauge: bool, segments_m: tuple[float, ...] = RPE_DELTAS_M
+) -> Evaluation | None:
+    """Evaluate the fused and IMU-only TUM files of ``folder`` against its truth file.
 
     Args:
-        shared_frame: the estimate is already in the truth's frame (GNSS, or the
-            truth's first pose as gauge); otherwise the first pose's yaw and
-            position are aligned for the unaligned figures.
+        gauge: the estimates' world is not the truth's (see ``metrics.evaluate``).
+
+    Returns ``None`` when the folder has no truth trajectory.
     """
-    kf = result.keyframe_t_ns
-    inside = (kf >= states.t_ns[0]) & (kf <= states.t_ns[-1])
-    kf = kf[inside]
-    # The truth is interpolated at the keyframe times (slerp + linear, as evo's
-    # interpolation sync does) rather than handed to evo whole: on a long session the full
-    # IMU-rate truth would dominate the stage's memory.
-    gt = to_evo(kf, states.poses_at(kf), "truth")
-    fused = to_evo(kf, result.poses[inside], "fused")
-    imu_only = to_evo(kf, result.imu_only_poses[inside], "imu_only")
-    gauge = None
-    if not shared_frame:
-        gauge = gauge_alignment(gt.poses_se3[0], fused.poses_se3[0])
-    out = {
-        "fused": trajectory_metrics(gt, fused, gauge),
-        "imu_only": trajectory_metrics(gt, imu_only, gauge),
-        "alignment_for_unaligned": "none (shared frame)" if gauge is None else "first yaw+pos",
-    }
-    a, b = out["fused"]["ate_se3"]["rmse"], out["imu_only"]["ate_se3"]["rmse"]
-    out["imu_only_over_fused_ate"] = b / a if a > 0 else None
-    if result.covariances is not None:
-        covs = result.covariances[inside]
-        out["nees"] = nees(np.asarray(gt.poses_se3), np.asarray(fused.poses_se3), covs, gauge)
-    return out
+    if not (folder / TRAJECTORIES["gt"]).is_file():
+        return None
+    gt = read_tum(folder / TRAJECTORIES["gt"])
+    ev = Evaluation(gauge=gauge)
+    for name in ("fused", "imu_only"):
+        path = folder / TRAJECTORIES[name]
+        if path.is_file():
+            errors = evaluate(name, gt, read_tum(path), gauge, segments_m)
+            if errors is not None:
+                ev.estimates.append(errors)
+    if (folder / FUSED_COV).is_file() and (folder / TRAJECTORIES["fused"]).is_file():
+        fused = read_tum(folder / TRAJECTORIES["fused"])
+        ev.consistency = consistency(gt, fused, folder / FUSED_COV, gauge)
+    return ev
 
 
 def scan_match_residuals(

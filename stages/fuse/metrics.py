@@ -1,37 +1,55 @@
-"""Trajectory metrics of SPEC section 7, computed with the ``evo`` package.
+"""Trajectory metrics of SPEC section 7: the one home of ATE, RPE, drift and NEES.
 
-* ATE: RMSE of the translation after SE(3) Umeyama alignment (``evo.main_ape``
-  with ``align=True``), and without alignment — where "without" still means
-  expressing the estimate in the truth's frame: when no GNSS fixes the world
-  frame, our world frame is the initial heading and position (the gauge), so
-  the estimate is moved by the yaw and position difference of the first pose
-  only (roll and pitch are observable from gravity and are not aligned).
-* RPE over 1 m / 10 m / 100 m of travelled distance (``evo.main_rpe``).
-* drift: final position error (unaligned as above) as % of the distance.
-* NEES of every keyframe pose with a marginal covariance: the error
-  ``T_gt.localCoordinates(T_est)`` (GTSAM's own chart, rotation then
-  translation, body frame: the frame of the marginal covariance), against the
-  χ²(6) 95 % bound.
+The fuse stage (on the files it writes), the report and ``hybridnav eval`` all
+compute their figures here, from TUM files read by evo's own reader, so one
+trajectory has one ATE and one RPE wherever it is shown
+(docs/decisions/ for why these definitions):
+
+* association: the truth interpolated at the estimate's times (evo's interpolation
+  sync, ``evo_ape ... --sync_method interpolation``), so a keyframe between two
+  truth samples is not judged against the nearer one;
+* ATE: RMSE of the position error after SE(3) Umeyama alignment (``ate_se3``), and
+  without alignment (``ate_unaligned``) — where "without" still means in the truth's
+  frame: when no GNSS fixes the world frame, it is the initial heading and position
+  (the gauge), so the estimate is moved by the first pose's yaw and position
+  difference only (roll and pitch are observable from gravity);
+* rotation error in that same frame (``rotation_deg``): after an SE(3) alignment a
+  short straight drive leaves the rotation about its own line undetermined;
+* RPE of the translation over 1 m / 10 m / 100 m of travelled distance (``rpe_m``,
+  keyed by the length; evo, 10 % tolerance, consecutive pairs);
+* drift: the final position error (in the gauge frame) as % of the distance;
+* NEES of every keyframe with a marginal covariance: ξ with ``T_gt = T_est·Exp(ξ)``
+  (GTSAM's chart in the estimate's body frame, rotation then translation: the
+  tangent of the marginals), against the χ²(6) 95 % bounds.
 """
 
 from __future__ import annotations
 
 import copy
 import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 import gtsam
 import numpy as np
-from evo import main_ape, main_rpe
-from evo.core import sync
-from evo.core.metrics import PoseRelation, Unit
+import pandas as pd
+from evo.core import filters, metrics, sync
 from evo.core.sync_method import SyncMethod
 from evo.core.trajectory import PoseTrajectory3D
+from evo.core.units import Unit
+from evo.tools import file_interface
 from hybridnav.datasets.geometry import R_to_quat_wxyz, make_T, so3_exp
 from scipy.stats import chi2
 
 RPE_DELTAS_M = (1.0, 10.0, 100.0)
+RPE_DELTA_TOLERANCE = 0.1
+"""evo's default relative tolerance on a segment's length."""
 NEES_DOF = 6
-SYNC_MAX_DIFF_S = 0.003
+SYNC_MAX_DIFF_S = 0.01
+"""evo's default association window (the estimate must lie within the truth's span)."""
+COV_MATCH_S = 1e-3
+"""A covariance row belongs to the keyframe within this time."""
 
 
 def to_evo(t_ns: np.ndarray, poses: np.ndarray, name: str) -> PoseTrajectory3D:
@@ -42,6 +60,11 @@ def to_evo(t_ns: np.ndarray, poses: np.ndarray, name: str) -> PoseTrajectory3D:
         timestamps=np.asarray(t_ns, dtype=np.int64) * 1e-9,
         name=name,
     )
+
+
+def read_tum(path: Path) -> PoseTrajectory3D:
+    """A TUM file read by evo's own reader."""
+    return file_interface.read_tum_trajectory_file(str(path))
 
 
 def _yaw(R: np.ndarray) -> float:
@@ -63,89 +86,178 @@ def associate(
     )
 
 
-def _stats(result) -> dict[str, float]:
-    s = result.stats
-    return {"rmse": float(s["rmse"]), "mean": float(s["mean"]), "max": float(s["max"])}
+def _stats(values: np.ndarray) -> dict[str, float]:
+    return {
+        "rmse": float(np.sqrt(np.mean(values**2))),
+        "mean": float(np.mean(values)),
+        "median": float(np.median(values)),
+        "max": float(np.max(values)),
+    }
 
 
-def trajectory_metrics(
-    gt: PoseTrajectory3D, est: PoseTrajectory3D, gauge: np.ndarray | None
-) -> dict:
-    """ATE (aligned, unaligned), RPE, drift and final error of ``est`` against ``gt``.
+def _rpe(ref: PoseTrajectory3D, est: PoseTrajectory3D, delta_m: float) -> dict[str, Any] | None:
+    """evo's RPE (translation part) over segments of ``delta_m`` metres; None if too short."""
+    rpe = metrics.RPE(
+        metrics.PoseRelation.translation_part,
+        delta=delta_m,
+        delta_unit=Unit.meters,
+        rel_delta_tol=RPE_DELTA_TOLERANCE,
+        all_pairs=False,
+    )
+    try:
+        rpe.process_data((ref, est))
+    except (metrics.MetricsException, filters.FilterException):
+        return None
+    if len(rpe.error) == 0:
+        return None
+    out: dict[str, Any] = {
+        k: float(v) for k, v in rpe.get_all_statistics().items() if k in ("rmse", "mean", "max")
+    }
+    out["pairs"] = len(rpe.error)
+    out["rmse_percent"] = 100.0 * out["rmse"] / delta_m
+    return out
+
+
+@dataclass(frozen=True)
+class TrajectoryErrors:
+    """Accuracy of one estimated trajectory against the truth: per pose, and summarised."""
+
+    name: str
+    t_s: np.ndarray
+    """Times of the associated poses (seconds, as in the TUM files)."""
+    ape_aligned_m: np.ndarray
+    """Position error of every pose after SE(3) alignment."""
+    ape_unaligned_m: np.ndarray
+    """Position error of every pose in the truth's frame (gauge-aligned, see above)."""
+    rotation_deg: np.ndarray
+    """Rotation error of every pose in the truth's frame."""
+    summary: dict[str, Any]
+
+
+def evaluate(
+    name: str,
+    gt: PoseTrajectory3D,
+    est: PoseTrajectory3D,
+    gauge: bool,
+    segments_m: tuple[float, ...] = RPE_DELTAS_M,
+) -> TrajectoryErrors | None:
+    """ATE (aligned and not), rotation error, RPE per segment, drift and final error.
 
     Args:
-        gt, est: associated trajectories (same length, matching times).
-        gauge: transform applied to ``est`` for the unaligned figures (None = identity).
+        gauge: the estimate's world is not the truth's (no GNSS, no known start): move it
+            by the first pose's yaw and position difference for the unaligned figures.
+
+    Returns ``None`` when fewer than three poses associate with the truth.
     """
-    length = float(gt.path_length)
-    # evo's ape() aligns and rpe() cuts down the trajectories it is given: give it copies.
-    ate = main_ape.ape(
-        copy.deepcopy(gt), copy.deepcopy(est), PoseRelation.translation_part, align=True
-    )
-    est_u = PoseTrajectory3D(
-        poses_se3=[gauge @ T if gauge is not None else T for T in est.poses_se3],
-        timestamps=est.timestamps,
-    )
-    ate_u = main_ape.ape(copy.deepcopy(gt), est_u, PoseRelation.translation_part, align=False)
-    rot = main_ape.ape(
-        copy.deepcopy(gt), copy.deepcopy(est), PoseRelation.rotation_angle_deg, align=True
-    )
-    rpe = {}
-    for delta in RPE_DELTAS_M:
-        key = f"rpe_{delta:g}m"
-        if length < 1.5 * delta:
-            rpe[key] = None
-            continue
-        try:
-            res = main_rpe.rpe(
-                copy.deepcopy(gt),
-                copy.deepcopy(est),
-                PoseRelation.translation_part,
-                delta=delta,
-                delta_unit=Unit.meters,
-                all_pairs=False,
-            )
-            rpe[key] = _stats(res)
-        except Exception:  # evo raises its own errors for too few pairs
-            rpe[key] = None
-    final = float(np.linalg.norm(est_u.positions_xyz[-1] - gt.positions_xyz[-1]))
-    ate_rmse = float(ate.stats["rmse"])
-    return {
-        "poses": int(gt.num_poses),
-        "duration_s": float(gt.timestamps[-1] - gt.timestamps[0]),
+    try:
+        ref, est = associate(gt, est)
+    except sync.SyncException:
+        return None
+    if ref.num_poses < 3:
+        return None
+    T_gt = np.asarray(ref.poses_se3)
+    T_est = np.asarray(est.poses_se3)
+    if gauge:
+        T_est = gauge_alignment(T_gt[0], T_est[0]) @ T_est
+    unaligned = np.linalg.norm(T_est[:, :3, 3] - T_gt[:, :3, 3], axis=1)
+    R_err = np.einsum("nji,njk->nik", T_est[:, :3, :3], T_gt[:, :3, :3])
+    cos = np.clip((np.trace(R_err, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
+    rotation = np.degrees(np.arccos(cos))
+    aligned_est = copy.deepcopy(est)
+    aligned_est.align(ref, correct_scale=False)
+    aligned = np.linalg.norm(aligned_est.positions_xyz - ref.positions_xyz, axis=1)
+    length = float(ref.path_length)
+    summary: dict[str, Any] = {
+        "poses": int(ref.num_poses),
+        "duration_s": float(ref.timestamps[-1] - ref.timestamps[0]),
         "distance_m": length,
-        "ate_se3": _stats(ate),
-        "ate_se3_percent": 100.0 * ate_rmse / length if length > 0 else None,
-        "ate_unaligned": _stats(ate_u),
-        "rotation_se3_deg": _stats(rot),
-        **rpe,
-        "final_error_m": final,
-        "drift_percent": 100.0 * final / length if length > 0 else None,
+        "ate_se3": _stats(aligned),
+        "ate_se3_percent": 100.0 * _stats(aligned)["rmse"] / length if length > 0 else None,
+        "ate_unaligned": _stats(unaligned),
+        "rotation_deg": _stats(rotation),
+        "rpe_m": {f"{d:g}": _rpe(ref, est, d) for d in segments_m},
+        "final_error_m": float(unaligned[-1]),
+        "drift_percent": 100.0 * float(unaligned[-1]) / length if length > 0 else None,
     }
+    return TrajectoryErrors(name, np.asarray(ref.timestamps), aligned, unaligned, rotation, summary)
 
 
-def nees(
-    gt_poses: np.ndarray, est_poses: np.ndarray, covariances: np.ndarray, gauge: np.ndarray | None
-) -> dict:
-    """NEES of each pose (6 DoF) and the fraction inside the χ²(6) 95 % bound."""
-    values = []
-    for T_gt, T_est, P in zip(gt_poses, est_poses, covariances, strict=True):
-        T = gauge @ T_est if gauge is not None else T_est
-        xi = np.asarray(gtsam.Pose3(T_gt).localCoordinates(gtsam.Pose3(T)))
+@dataclass(frozen=True)
+class Consistency:
+    """Errors of the fused keyframes against their marginal covariances."""
+
+    t_s: np.ndarray
+    error_B: np.ndarray
+    """(N, 3) position error (truth − estimate) in the estimated body frame, m."""
+    sigma_B: np.ndarray
+    """(N, 3) one-sigma position uncertainty along the body axes, m."""
+    nees: np.ndarray
+    """(N,) 6-DoF pose NEES."""
+    nees_position: np.ndarray
+    """(N,) 3-DoF position NEES."""
+    summary: dict[str, Any]
+
+
+def read_covariances(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """``trajectory_fused_cov.csv``: int ns times and (N, 6, 6) covariances."""
+    table = pd.read_csv(path, header=None, comment="#", dtype=float)
+    t_ns = table.iloc[:, 0].to_numpy().astype(np.int64)
+    cov = table.iloc[:, 1:37].to_numpy(float).reshape(-1, 6, 6)
+    return t_ns, cov
+
+
+def consistency(
+    gt: PoseTrajectory3D, fused: PoseTrajectory3D, cov_csv: Path, gauge: bool
+) -> Consistency | None:
+    """NEES and the 3σ position envelope of the fused keyframes (None if nothing matches)."""
+    t_cov_ns, cov = read_covariances(cov_csv)
+    try:
+        ref, est = associate(gt, fused)
+    except sync.SyncException:
+        return None
+    if ref.num_poses == 0 or t_cov_ns.size == 0:
+        return None
+    T_gt = np.asarray(ref.poses_se3)
+    T_est = np.asarray(est.poses_se3)
+    if gauge:
+        T_est = gauge_alignment(T_gt[0], T_est[0]) @ T_est
+    t_est = np.asarray(est.timestamps)
+    t_cov = t_cov_ns * 1e-9
+    idx = np.clip(np.searchsorted(t_cov, t_est), 1, max(len(t_cov) - 1, 1))
+    idx = np.where(np.abs(t_cov[idx - 1] - t_est) <= np.abs(t_cov[idx] - t_est), idx - 1, idx)
+    idx = np.minimum(idx, len(t_cov) - 1)
+    rows = []
+    for k in np.flatnonzero(np.abs(t_cov[idx] - t_est) <= COV_MATCH_S):
+        P = cov[idx[k]]
+        if not np.all(np.isfinite(P)):
+            continue
+        xi = np.asarray(gtsam.Pose3(T_est[k]).localCoordinates(gtsam.Pose3(T_gt[k])))
         try:
-            values.append(float(xi @ np.linalg.solve(P, xi)))
+            n6 = float(xi @ np.linalg.solve(P, xi))
+            n3 = float(xi[3:] @ np.linalg.solve(P[3:, 3:], xi[3:]))
         except np.linalg.LinAlgError:
             continue
-    arr = np.asarray(values)
+        rows.append((t_est[k], xi[3:], np.sqrt(np.diag(P)[3:]), n6, n3))
+    if not rows:
+        return None
+    t, e, s, n6, n3 = (np.array(c) for c in zip(*rows, strict=True))
+    lo, hi = chi2.ppf([0.025, 0.975], NEES_DOF)
     bound = float(chi2.ppf(0.95, NEES_DOF))
-    return {
-        "evaluated": int(arr.size),
-        "mean": float(arr.mean()) if arr.size else None,
-        "median": float(np.median(arr)) if arr.size else None,
+    bound3 = float(chi2.ppf(0.95, 3))
+    summary = {
+        "evaluated": len(t),
+        "mean": float(np.mean(n6)),
+        "median": float(np.median(n6)),
         "bound_95": bound,
-        "two_sided_95": [float(chi2.ppf(0.025, NEES_DOF)), float(chi2.ppf(0.975, NEES_DOF))],
-        "fraction_inside_95": float(np.mean(arr <= bound)) if arr.size else None,
+        "fraction_inside_95": float(np.mean(n6 <= bound)),
+        "two_sided_95": [float(lo), float(hi)],
+        "fraction_in_two_sided_95": float(np.mean((n6 >= lo) & (n6 <= hi))),
+        "position_mean": float(np.mean(n3)),
+        "position_bound_95": bound3,
+        "position_fraction_inside_95": float(np.mean(n3 <= bound3)),
+        "fraction_within_3sigma": float(np.mean(np.all(np.abs(e) <= 3 * s, axis=1))),
     }
+    return Consistency(t, e, s, n6, n3, summary)
 
 
 def positions_at(t_ns: np.ndarray, poses: np.ndarray, query_ns: np.ndarray) -> np.ndarray:

@@ -24,7 +24,7 @@ from hybridnav.stages.contract import Stage, StageContext
 from hybridnav.stages.fuse.config import FuseConfig
 from hybridnav.stages.fuse.diagnostics import scan_time_offset
 from hybridnav.stages.fuse.estimator import fuse
-from hybridnav.stages.fuse.evaluate import evaluate, scan_match_residuals
+from hybridnav.stages.fuse.evaluate import evaluate_outputs, scan_match_residuals
 from hybridnav.stages.fuse.frontend import SensorFrontend, SensorRig
 from hybridnav.stages.fuse.interface import FusionInputs, FusionResult, TrajectorySinks
 from hybridnav.stages.fuse.metrics import gnss_metrics
@@ -163,8 +163,10 @@ def _metrics(
     inputs: FusionInputs,
     result: FusionResult,
     frontend: SensorFrontend,
-    truth: StateTrajectory | None,
+    out: Path,
 ) -> dict:
+    """``fuse_metrics.json``: factor counts, diagnostics, and the accuracy of the files in
+    ``out`` when the dataset has a truth (``evaluate.evaluate_outputs``)."""
     counts = result.counts
     used = [k for k, n in counts["added"].items() if n > 0]
     m: dict = {
@@ -217,9 +219,11 @@ def _metrics(
             config.gnss.outages,
             int(result.keyframe_t_ns[0]),
         )
-    if truth is not None and len(truth) > 1:
-        shared = inputs.gauge is not None or bool(counts["added"]["gnss"])
-        m["evaluation"] = evaluate(result, truth, shared)
+    shared = inputs.gauge is not None or bool(counts["added"]["gnss"])
+    m["world_frame"] = "shared" if shared else "gauge"
+    evaluation = evaluate_outputs(out, gauge=not shared)
+    if evaluation is not None:
+        m["evaluation"] = evaluation.summary()
     return m
 
 
@@ -250,7 +254,7 @@ def run(ctx: StageContext) -> None:
             for i in range(0, len(truth), GT_CHUNK * step):
                 rows = slice(i, i + GT_CHUNK * step, step)
                 gt.write(truth.t_ns[rows], truth.poses(rows))
-    metrics = _metrics(ds, config, inputs, result, frontend, truth)
+    metrics = _metrics(ds, config, inputs, result, frontend, out)
     write_json(out / "fuse_metrics.json", metrics)
     ctx.notes.extend(metrics["notes"])
     skipped = {k: n for k, n in result.counts["skipped"].items() if n}

@@ -32,14 +32,14 @@ FIGURES = {
     ),
     "T_CL delta_t": ("calibration", ["calibration", "methods", 0, "errors", "delta_t_pct"]),
     "views accepted": ("calibration", ["calibration", "views", "accepted"]),
-    "distance travelled": ("navigation", ["trajectory", "fused", "path_length_m"]),
-    "ATE fused (SE(3) aligned)": ("navigation", ["trajectory", "fused", "ate_aligned_m", "rmse"]),
+    "distance travelled": ("navigation", ["trajectory", "fused", "distance_m"]),
+    "ATE fused (SE(3) aligned)": ("navigation", ["trajectory", "fused", "ate_se3", "rmse"]),
     "ATE IMU only (SE(3) aligned)": (
         "navigation",
-        ["trajectory", "imu_only", "ate_aligned_m", "rmse"],
+        ["trajectory", "imu_only", "ate_se3", "rmse"],
     ),
     "final error fused": ("navigation", ["trajectory", "fused", "final_error_m"]),
-    "NEES below 95% bound": ("navigation", ["trajectory", "consistency", "fraction_below_95"]),
+    "NEES below 95% bound": ("navigation", ["trajectory", "nees", "fraction_inside_95"]),
     "map points": ("navigation", ["map", "points"]),
     "map mean distance to world": ("navigation", ["map", "distance_to_world", "mean_m"]),
     "map 95th pct distance": ("navigation", ["map", "distance_to_world", "p95_m"]),
@@ -123,6 +123,16 @@ def test_demo_metrics_agree_with_evo(demo_run: DemoRun, tmp_path: Path) -> None:
     check_against_evo(demo_run.out / "demo-navigation", tmp_path, ("fused",))
 
 
+def test_one_figure_per_trajectory(demo_run: DemoRun) -> None:
+    """metrics.json holds each trajectory's ATE and RPE once, equal to fuse_metrics.json's."""
+    out = demo_run.out / "demo-navigation"
+    metrics = json.loads((out / "metrics.json").read_text())
+    fuse = json.loads((out / "fuse_metrics.json").read_text())
+    assert "evaluation" not in metrics["fusion"]
+    for name in ("fused", "imu_only", "nees", "imu_only_over_fused_ate"):
+        assert metrics["trajectory"][name] == fuse["evaluation"][name], name
+
+
 def test_demo_map_accuracy(demo_run: DemoRun, tmp_path: Path) -> None:
     """Along the true trajectory (with the demo's own calibration) the map lies within 1.5 σ
     of the surfaces; along the fused one its error is the navigation error plus that."""
@@ -140,7 +150,7 @@ def test_demo_map_accuracy(demo_run: DemoRun, tmp_path: Path) -> None:
     along_truth = json.loads((tmp_path / "map_metrics.json").read_text())["distance_to_world"]
     assert along_truth["mean_m"] <= 1.5 * sigma
     fused = nav["map"]["distance_to_world"]["mean_m"]
-    unaligned = nav["trajectory"]["fused"]["ate_unaligned_m"]["rmse"]
+    unaligned = nav["trajectory"]["fused"]["ate_unaligned"]["rmse"]
     assert fused <= unaligned + 1.5 * sigma
     assert nav["map"]["colored_fraction"] > 0.3
     # The vertical laser's ground factors hold the height: without them the demo map was

@@ -33,25 +33,38 @@ def evo(tool: str, *args: str, cwd: Path) -> dict[str, float]:
     }
 
 
+INTERPOLATE = ("--sync_method", "interpolation")
+"""Our association: the truth interpolated at each estimate's time (stages.fuse.metrics)."""
+
+
 def check_against_evo(
     out_dir: Path, tmp: Path, estimates: tuple[str, ...] = ("fused", "imu_only")
 ) -> None:
-    """Shared with the demo test: ATE aligned and not, RPE at every reported segment."""
-    traj = json.loads((out_dir / "metrics.json").read_text())["trajectory"]
+    """Shared with the demo test: ATE aligned and not, RPE at every reported segment.
+
+    The unaligned ATE is compared only where the estimate shares the truth's frame: a
+    gauge-aligned estimate is moved by its first pose's yaw and position first, which
+    ``evo_ape`` has no option for.
+    """
+    metrics = json.loads((out_dir / "metrics.json").read_text())
+    traj = metrics["trajectory"]
+    gauge = (metrics["fusion"] or {}).get("world_frame") == "gauge"
     gt, files = out_dir / "trajectory_gt.tum", traj["files"]
     for name in estimates:
         est = out_dir / files[name]
         s = traj[name]
-        aligned = evo("evo_ape", str(gt), str(est), "-a", cwd=tmp)
-        assert s["ate_aligned_m"]["rmse"] == pytest.approx(aligned["rmse"], rel=1e-4, abs=1e-6)
-        assert s["ate_aligned_m"]["max"] == pytest.approx(aligned["max"], rel=1e-4, abs=1e-6)
-        raw = evo("evo_ape", str(gt), str(est), cwd=tmp)
-        assert s["ate_unaligned_m"]["rmse"] == pytest.approx(raw["rmse"], rel=1e-4, abs=1e-6)
+        aligned = evo("evo_ape", str(gt), str(est), "-a", *INTERPOLATE, cwd=tmp)
+        assert s["ate_se3"]["rmse"] == pytest.approx(aligned["rmse"], rel=1e-4, abs=1e-6)
+        assert s["ate_se3"]["max"] == pytest.approx(aligned["max"], rel=1e-4, abs=1e-6)
+        if not gauge:
+            raw = evo("evo_ape", str(gt), str(est), *INTERPOLATE, cwd=tmp)
+            assert s["ate_unaligned"]["rmse"] == pytest.approx(raw["rmse"], rel=1e-4, abs=1e-6)
         checked = 0
         for seg, rpe in s["rpe_m"].items():
             if rpe is None:
                 continue
-            cli = evo("evo_rpe", str(gt), str(est), "--delta", seg, "--delta_unit", "m", cwd=tmp)
+            delta = ("--delta", seg, "--delta_unit", "m")
+            cli = evo("evo_rpe", str(gt), str(est), *delta, *INTERPOLATE, cwd=tmp)
             assert rpe["rmse"] == pytest.approx(cli["rmse"], rel=1e-4, abs=1e-6), seg
             checked += 1
         assert checked >= 1

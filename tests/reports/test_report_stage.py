@@ -84,10 +84,10 @@ def test_calibration_errors_against_the_truth(handmade: Run) -> None:
 
 def test_nees_of_a_consistent_estimate(handmade: Run) -> None:
     """Position noise σ = 5 cm with a declared σ = 5 cm: position NEES averages 3."""
-    cons = json.loads((handmade.out_dir / "metrics.json").read_text())["trajectory"]["consistency"]
-    assert 2.0 < cons["nees_position_mean"] < 4.2
-    assert cons["fraction_position_below_95"] > 0.85
-    assert cons["bound_95_one_sided"] == pytest.approx(12.5916, rel=1e-4)
+    cons = json.loads((handmade.out_dir / "metrics.json").read_text())["trajectory"]["nees"]
+    assert 2.0 < cons["position_mean"] < 4.2
+    assert cons["position_fraction_inside_95"] > 0.85
+    assert cons["bound_95"] == pytest.approx(12.5916, rel=1e-4)
 
 
 def test_rebuild_gives_identical_files(handmade: Run, tmp_path) -> None:
