@@ -19,6 +19,7 @@ from hybridnav.datasets.dataset import Dataset, ImuArrays
 from hybridnav.datasets.errors import ConfigError, FusionError
 from hybridnav.datasets.geometry import invert_T
 from hybridnav.datasets.groundtruth import StateTrajectory
+from hybridnav.datasets.placement import place_laser
 from hybridnav.datasets.simulate.gnss_fixes import read_gnss
 from hybridnav.stages.contract import Stage, StageContext
 from hybridnav.stages.fuse.config import FuseConfig
@@ -60,18 +61,19 @@ def sensor_rig(ds: Dataset, calibration: Path | None, ground: str | None = None)
         cam_name, laser_name = calib.camera, calib.laser
     camera = ds.cameras.get(cam_name) if cam_name else None
     laser = ds.lasers.get(laser_name) if laser_name else None
-    T_B_L = None if laser is None or laser.T_BS is None else np.asarray(laser.T_BS)
+    T_B_L = None
     T_C_L = None
-    if camera is not None and laser is not None:
-        T_B_C = np.asarray(camera.T_BS)
-        if calib is not None:
-            T_C_L = calib.T_C_L
-            T_B_L = T_B_C @ T_C_L
-            notes.append(f"T_CL from {calibration}")
-        elif T_B_L is not None:
-            T_C_L = invert_T(T_B_C) @ T_B_L
-            notes.append(f"no --calibration: T_CL from {laser_name}/sensor.yaml T_BS (nominal)")
-    elif calibration is not None:
+    if laser is not None and laser_name is not None:
+        placement = place_laser(ds, laser_name, calib)
+        T_B_L = placement.T_B_L
+        if camera is not None and T_B_L is not None:
+            if placement.calibrated and calib is not None:
+                T_C_L = calib.T_C_L
+                notes.append(f"T_CL from {calibration}")
+            else:
+                T_C_L = invert_T(np.asarray(camera.T_BS)) @ T_B_L
+                notes.append(f"no --calibration: T_CL from {laser_name}/sensor.yaml T_BS (nominal)")
+    if calibration is not None and (camera is None or laser is None):
         notes.append("--calibration ignored: the dataset has no camera–laser pair")
     if laser is not None and T_B_L is None:
         notes.append(f"{laser_name} has no T_BS and no calibration was given: laser unused")

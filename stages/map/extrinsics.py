@@ -1,9 +1,7 @@
 """Where each laser sits on the body, as the run used it (``--calibration`` or ``T_BS``).
 
-The fuse stage places the calibrated laser by ``T_B_L = T_B_C · T_CL`` when a
-``calibration.yaml`` is given and falls back to the ``sensor.yaml`` ``T_BS``
-(INTERFACES, simulated rig); the map and the rerun recording must place it the
-same way, or the map would not be the cloud the trajectory was estimated with.
+Every laser is placed by ``datasets.placement.place_laser``, the rule the fuse
+stage uses too, so the map is the cloud the trajectory was estimated with.
 """
 
 from __future__ import annotations
@@ -11,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 from hybridnav.datasets.calibration_file import Calibration
 from hybridnav.datasets.dataset import Dataset
+from hybridnav.datasets.placement import place_laser
 
 
 def laser_mounts(
@@ -24,17 +23,8 @@ def laser_mounts(
     mounts: dict[str, np.ndarray] = {}
     notes: list[str] = []
     for name in names:
-        if calibration is not None and name == calibration.laser:
-            if calibration.camera in ds.cameras:
-                T_B_C = np.asarray(ds.cameras[calibration.camera].T_BS)
-                mounts[name] = T_B_C @ calibration.T_C_L
-                notes.append(f"{name} placed by T_B_C·T_CL of the calibration")
-                continue
-            notes.append(f"{name}: no camera {calibration.camera} for the calibration's T_CL")
-        T_BS = ds.lasers[name].T_BS
-        if T_BS is None:
-            notes.append(f"{name} left out: no T_BS and no calibration places it")
-            continue
-        mounts[name] = np.asarray(T_BS)
-        notes.append(f"{name} placed by its sensor.yaml T_BS")
+        placement = place_laser(ds, name, calibration)
+        notes.append(placement.note)
+        if placement.T_B_L is not None:
+            mounts[name] = placement.T_B_L
     return mounts, notes
