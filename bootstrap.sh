@@ -2,7 +2,8 @@
 # Set up hybridnav on a fresh machine, then run the demo or the test suite.
 #
 #   ./bootstrap.sh demo [OUT]        set up, then `hybridnav demo [OUT]`
-#   ./bootstrap.sh test [PYTEST...]  set up (plus Chromium), then the whole test suite
+#   ./bootstrap.sh test [PYTEST...]  set up (plus Chromium), ruff check and format, then the
+#                                    whole test suite
 #
 # Set-up: the Debian libraries the wheels need (open3d links libusb-1.0 and
 # libGL/libEGL) via apt-get (with sudo when not root), a virtual environment in
@@ -105,6 +106,9 @@ case "$command" in
     test)
         system_packages yes
         python_env
+        # Lint and format are part of the test command (the import direction is a test).
+        "$VENV/bin/ruff" check --quiet . || die "ruff check found problems (see above)"
+        "$VENV/bin/ruff" format --check --quiet . || die "ruff format: files need formatting"
         exec "$VENV/bin/python" -m pytest "$@"
         ;;
     *) usage ;;
