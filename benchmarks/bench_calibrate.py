@@ -163,7 +163,7 @@ def monte_carlo(
                     continue
                 for m, res in sub.results.items():
                     err = method_metrics(res, sub.views, s.config.stand, s.camera.K, truth)
-                    by_count[(m, n)].append(err["delta_t"])
+                    by_count[(m, n)].append(err["delta_t_percent"])
     return per_method, by_count, failures
 
 
@@ -180,7 +180,7 @@ def summarise(per_method: dict[str, list[dict]]) -> dict[str, dict[str, float]]:
         ratio = np.array([r["error_over_sigma"] for r in rows])
         out[m] = {
             "runs": len(rows),
-            "delta_t_percent": 100.0 * _mean(rows, "delta_t"),
+            "delta_t_percent": _mean(rows, "delta_t_percent"),
             "rotation_error_deg": _mean(rows, "rotation_error_deg"),
             "translation_error_mm": _mean(rows, "translation_error_mm"),
             "dp23_m": _mean(rows, "dp23_mean_m"),

@@ -140,3 +140,15 @@ Stand = Annotated[
 """Any stand, told apart by its ``type`` key in ``dataset.yaml``."""
 
 STAND_TYPES = ("morozov2024", "hoang2014", "checkerboard")
+
+
+def plate_polygons_O(stand: Stand) -> list[np.ndarray]:
+    """The stand's flat targets as polygons (k, 3) in O: the board, or the front plate and
+    (morozov2024) the back plate — the 'calibration area' of paper Fig. 7, also drawn in
+    the recording."""
+    if isinstance(stand, CheckerboardStand):
+        return [np.column_stack([np.zeros(4), stand.outline_yz()])]
+    out = [np.column_stack([np.zeros(3), stand.front_plate_yz()])]
+    if isinstance(stand, Morozov2024Stand):
+        out.append(np.column_stack([np.full(3, stand.d), stand.back_plate_yz()]))
+    return out

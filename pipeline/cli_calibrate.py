@@ -80,14 +80,14 @@ def _print_summary(folder: Path, console: Console) -> None:
         table.add_column(col, justify="left" if col == "method" else "right")
     for method, m in metrics["methods"].items():
         rot = m.get("rotation_error_deg")
-        dt = m.get("delta_t")
+        dt = m.get("delta_t_percent")
         table.add_row(
             method,
             f"{m['views_used']}/{m['views_used'] + m['views_rejected']}",
             " ".join(f"{x:.3f}" for x in m["sigma"]["rotation_deg"]),
             " ".join(f"{x:.1f}" for x in m["sigma"]["translation_mm"]),
             "" if rot is None else f"{rot:.3f}",
-            "" if dt is None else f"{100 * dt:.2f}",
+            "" if dt is None else f"{dt:.2f}",
         )
     console.print(table)
     for method, m in metrics["methods"].items():

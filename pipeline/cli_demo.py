@@ -99,9 +99,9 @@ def key_figures(
     wall = sum(c["wall_s"] for m in (calibration, navigation) for c in m["cost"].values())
     return [
         ("calibration method", _get(chosen, "method"), ""),
-        ("T_CL rotation error", _get(chosen, "errors", "rotation_deg"), "deg"),
-        ("T_CL translation error", _get(chosen, "errors", "translation_mm"), "mm"),
-        ("T_CL delta_t", _get(chosen, "errors", "delta_t_pct"), "%"),
+        ("T_CL rotation error", _get(chosen, "errors", "rotation_error_deg"), "deg"),
+        ("T_CL translation error", _get(chosen, "errors", "translation_error_mm"), "mm"),
+        ("T_CL delta_t", _get(chosen, "errors", "delta_t_percent"), "%"),
         ("views accepted", _get(calibration, "calibration", "views", "accepted"), ""),
         ("distance travelled", _get(fused, "path_length_m"), "m"),
         ("ATE fused (SE(3) aligned)", _get(fused, "ate_aligned_m", "rmse"), "m"),

@@ -17,8 +17,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 from hybridnav.datasets.errors import DatasetError
-from hybridnav.datasets.geometry import rotation_angle_deg
 from hybridnav.datasets.yamlio import load_yaml, matrix_from_yaml
+from hybridnav.stages.calibrate.metrics import extrinsic_errors
 
 SIGMA_WARN_MM = 10.0
 """A translation direction with a one-sigma uncertainty above this is reported as weak."""
@@ -64,17 +64,6 @@ def read_estimates(folder: Path) -> list[Estimate]:
         if not found or est.method != found[0].method:
             found.append(est)
     return found
-
-
-def errors(T_hat: np.ndarray, T_true: np.ndarray) -> dict[str, float]:
-    """Rotation error (deg), translation error (mm) and δ_t (%) of ``T_hat``."""
-    dt = float(np.linalg.norm(T_hat[:3, 3] - T_true[:3, 3]))
-    norm = float(np.linalg.norm(T_true[:3, 3]))
-    return {
-        "rotation_deg": rotation_angle_deg(T_hat[:3, :3], T_true[:3, :3]),
-        "translation_mm": 1000.0 * dt,
-        "delta_t_pct": 100.0 * dt / norm if norm > 0 else float("nan"),
-    }
 
 
 def sigmas(cov: np.ndarray) -> dict[str, list[float]]:
@@ -135,7 +124,7 @@ def summary(
             "T_CL": est.T_C_L.tolist(),
             "views": est.info.get("views"),
             "residuals": est.info.get("residuals"),
-            "errors": errors(est.T_C_L, T_true) if T_true is not None else None,
+            "errors": extrinsic_errors(est.T_C_L, T_true) if T_true is not None else None,
             "sigma": sigmas(est.covariance) if est.covariance is not None else None,
             "warnings": observability_warnings(est.covariance)
             if est.covariance is not None

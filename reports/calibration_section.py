@@ -34,9 +34,9 @@ def _table1(cal: dict[str, Any]) -> Table:
                 fmt(views.get("used")),
                 fmt(own.get("dp23_mean_m"), 3),
                 fmt(own.get("dpB3_mean_m"), 3),
-                fmt(e.get("delta_t_pct"), 3),
-                fmt(e.get("rotation_deg"), 3),
-                fmt(e.get("translation_mm"), 3),
+                fmt(e.get("delta_t_percent"), 3),
+                fmt(e.get("rotation_error_deg"), 3),
+                fmt(e.get("translation_error_mm"), 3),
                 fmt(max(s["rotation_deg"]) if s else None, 3),
                 fmt(max(s["translation_mm"]) if s else None, 3),
             )

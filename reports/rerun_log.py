@@ -40,7 +40,7 @@ from hybridnav.datasets.groundtruth import read_stand_poses
 from hybridnav.datasets.progress import Progress
 from hybridnav.datasets.records import CameraFrame, LaserScan
 from hybridnav.datasets.sensors import CameraConfig
-from hybridnav.datasets.stands import CheckerboardStand, Morozov2024Stand, RingStand
+from hybridnav.datasets.stands import CheckerboardStand, RingStand, plate_polygons_O
 from hybridnav.reports.collect import Collected
 from hybridnav.reports.config import ReportConfig
 from hybridnav.stages.fuse.metrics import read_tum
@@ -308,17 +308,11 @@ def _log_image(rec: rr.RecordingStream, frame: CameraFrame, time: _Time, quality
 def _stand_outline_O(stand: object) -> list[np.ndarray]:
     """Closed polygons (x, y, z in O) of the stand's plates and ring tabs."""
 
-    def at(x: float, yz: np.ndarray) -> np.ndarray:
-        closed = np.vstack([yz, yz[:1]])
-        return np.column_stack([np.full(len(closed), x), closed])
-
-    if isinstance(stand, CheckerboardStand):
-        return [at(0.0, stand.outline_yz())]
-    if not isinstance(stand, RingStand):
+    if not isinstance(stand, CheckerboardStand | RingStand):
         return []
-    strips = [at(0.0, stand.front_plate_yz())]
-    if isinstance(stand, Morozov2024Stand):
-        strips.append(at(stand.d, stand.back_plate_yz()))
+    strips = [np.vstack([poly, poly[:1]]) for poly in plate_polygons_O(stand)]
+    if not isinstance(stand, RingStand):
+        return strips
     angle = np.linspace(0.0, 2 * np.pi, 33)
     for centre in stand.ring_centres_O():
         circle = np.column_stack([np.cos(angle), np.sin(angle)]) * stand.r_out + centre[1:]

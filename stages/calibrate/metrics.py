@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 from hybridnav.datasets.geometry import invert_T, rotation_angle_deg, transform_points
 from hybridnav.datasets.groundtruth import GroundTruth
-from hybridnav.datasets.stands import CheckerboardStand, Morozov2024Stand
+from hybridnav.datasets.stands import CheckerboardStand, plate_polygons_O
 from hybridnav.stages.calibrate.jointdata import edge_lines_O
 from hybridnav.stages.calibrate.observations import View
 from hybridnav.stages.calibrate.posemath import local, project
@@ -27,35 +27,34 @@ from hybridnav.stages.calibrate.results import MethodResult
 from matplotlib.path import Path as MplPath
 
 
-def pose_errors(T_est: np.ndarray, T_true: np.ndarray, cov: np.ndarray) -> dict[str, Any]:
-    """Rotation/translation error, δ_t, and the tangent error over σ per component."""
+def extrinsic_errors(T_est: np.ndarray, T_true: np.ndarray) -> dict[str, Any]:
+    """SPEC §2's errors of a ``T_CL``: rotation (deg), translation (mm) and δ_t in percent
+    (paper eq. 10, the unit of paper Table 1): the one definition every report uses."""
     dt = T_est[:3, 3] - T_true[:3, 3]
-    sigma = np.sqrt(np.maximum(np.diag(cov), 0.0))
-    err = local(T_est, T_true)
+    norm = float(np.linalg.norm(T_true[:3, 3]))
     return {
         "rotation_error_deg": rotation_angle_deg(T_est[:3, :3], T_true[:3, :3]),
         "translation_error_mm": 1000.0 * float(np.linalg.norm(dt)),
         "translation_error_xyz_mm": (1000.0 * dt).tolist(),
-        "delta_t": float(np.linalg.norm(dt) / np.linalg.norm(T_true[:3, 3])),
+        "delta_t_percent": 100.0 * float(np.linalg.norm(dt)) / norm if norm > 0 else None,
+    }
+
+
+def pose_errors(T_est: np.ndarray, T_true: np.ndarray, cov: np.ndarray) -> dict[str, Any]:
+    """``extrinsic_errors`` and the tangent error over σ per component."""
+    sigma = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    err = local(T_est, T_true)
+    return {
+        **extrinsic_errors(T_est, T_true),
         "tangent_error": err.tolist(),
         "error_over_sigma": (err / np.maximum(sigma, 1e-300)).tolist(),
     }
 
 
-def plate_outlines_O(stand) -> list[np.ndarray]:
-    """Polygons (k, 3) of the stand's plates in O: the 'calibration area' of paper Fig. 7."""
-    if isinstance(stand, CheckerboardStand):
-        return [np.column_stack([np.zeros(4), stand.outline_yz()])]
-    out = [np.column_stack([np.zeros(3), stand.front_plate_yz()])]
-    if isinstance(stand, Morozov2024Stand):
-        out.append(np.column_stack([np.full(3, stand.d), stand.back_plate_yz()]))
-    return out
-
-
 def inside_outline(view: View, stand, T_C_L: np.ndarray, K: np.ndarray) -> tuple[int, int]:
     """(inside, outside) counts of the view's stand laser points projected through ``T_C_L``."""
     assert view.laser is not None and view.target is not None
-    polys = [MplPath(project(view.target.T_C_O, p, K)) for p in plate_outlines_O(stand)]
+    polys = [MplPath(project(view.target.T_C_O, p, K)) for p in plate_polygons_O(stand)]
     inside = outside = 0
     for seg in view.laser.segments.values():
         uv = project(T_C_L, seg.points_L, K)

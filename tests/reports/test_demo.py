@@ -25,12 +25,15 @@ is what benchmarks/bench_demo.py measures."""
 
 FIGURES = {
     "calibration method": ("calibration", ["calibration", "methods", 0, "method"]),
-    "T_CL rotation error": ("calibration", ["calibration", "methods", 0, "errors", "rotation_deg"]),
+    "T_CL rotation error": (
+        "calibration",
+        ["calibration", "methods", 0, "errors", "rotation_error_deg"],
+    ),
     "T_CL translation error": (
         "calibration",
-        ["calibration", "methods", 0, "errors", "translation_mm"],
+        ["calibration", "methods", 0, "errors", "translation_error_mm"],
     ),
-    "T_CL delta_t": ("calibration", ["calibration", "methods", 0, "errors", "delta_t_pct"]),
+    "T_CL delta_t": ("calibration", ["calibration", "methods", 0, "errors", "delta_t_percent"]),
     "views accepted": ("calibration", ["calibration", "views", "accepted"]),
     "distance travelled": ("navigation", ["trajectory", "fused", "distance_m"]),
     "ATE fused (SE(3) aligned)": ("navigation", ["trajectory", "fused", "ate_se3", "rmse"]),

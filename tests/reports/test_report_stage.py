@@ -58,11 +58,11 @@ def test_calibration_errors_against_the_truth(handmade: Run) -> None:
     joint, hoang = cal["methods"]
     assert joint["method"] == "joint" and joint["chosen"] and hoang["method"] == "hoang"
     dt = np.linalg.norm(T_C_L_EST[:3, 3] - T_C_L_TRUE[:3, 3])
-    assert joint["errors"]["translation_mm"] == pytest.approx(1000 * dt)
-    assert joint["errors"]["delta_t_pct"] == pytest.approx(
+    assert joint["errors"]["translation_error_mm"] == pytest.approx(1000 * dt)
+    assert joint["errors"]["delta_t_percent"] == pytest.approx(
         100 * dt / np.linalg.norm(T_C_L_TRUE[:3, 3])
     )
-    assert joint["errors"]["rotation_deg"] == pytest.approx(
+    assert joint["errors"]["rotation_error_deg"] == pytest.approx(
         rotation_angle_deg(T_C_L_EST[:3, :3], T_C_L_TRUE[:3, :3])
     )
     assert joint["sigma"]["translation_mm"][1] == pytest.approx(1000 * np.sqrt(2.5e-4))

@@ -101,7 +101,7 @@ def test_metrics_against_truth(cli_out: Path) -> None:
     assert m["has_truth"] and m["chosen"] == "joint"
     joint = m["methods"]["joint"]
     assert joint["rotation_error_deg"] < 0.3
-    assert joint["delta_t"] < 0.03
+    assert joint["delta_t_percent"] < 3.0
     for method in ("paper", "hoang", "joint"):
         fig = m["methods"][method]
         assert fig["dp23_mean_m"] is not None and abs(fig["dp23_mean_m"]) < 0.02
@@ -151,5 +151,5 @@ def test_hoang_and_board_sessions_calibrate(hoang_session, board_session, tmp_pa
         assert set(m["methods"]) == set(methods), m["failures"]
         joint = m["methods"]["joint"]
         # Six valid views of a single plate: weak, and the covariance must say how weak.
-        assert joint["rotation_error_deg"] < 1.0 and joint["delta_t"] < 0.1
+        assert joint["rotation_error_deg"] < 1.0 and joint["delta_t_percent"] < 10.0
         assert max(abs(e) for e in joint["error_over_sigma"]) < 4.0
