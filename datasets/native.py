@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 from hybridnav.datasets import layout
+from hybridnav.datasets.confine import confine_read
 from hybridnav.datasets.csvio import read_csv_blocks
 from hybridnav.datasets.dataset import Dataset, Skip
 from hybridnav.datasets.groundtruth import read_ground_truth
@@ -45,6 +46,7 @@ def open_native(root: Path | str) -> Dataset:
     root = Path(root)
     if not root.is_dir():
         raise DatasetError(root, "dataset folder not found")
+    _confine_entries(root)
     info_path = root / layout.DATASET_YAML
     if not info_path.is_file():
         raise DatasetError(info_path, "missing dataset.yaml (is this a dataset folder?)")
@@ -73,6 +75,32 @@ def open_native(root: Path | str) -> Dataset:
         ds.record_counts[name] = _count_rows(root / name / layout.DATA_CSV)
     ds.ground_truth = read_ground_truth(root)
     return ds
+
+
+def _confine_entries(root: Path) -> None:
+    """Refuse a dataset whose small files or folders are links leading out of it.
+
+    Every entry of the root and of each folder directly below it (a sensor
+    folder, its ``data.csv``, ``sensor.yaml``, ``ranges.npy``, ``data/``, the
+    ground truth) that is a symbolic link must resolve inside the dataset;
+    image files, the many entries of ``cam<N>/data/``, are confined one by one
+    as they are streamed (``resolve_inside``).
+    """
+    confine_read(root, [root], "dataset folder")
+    for entry in _entries(root):
+        if entry.is_symlink():
+            confine_read(entry, [root])
+        if entry.is_dir() and not entry.is_symlink():
+            for inner in _entries(entry):
+                if inner.is_symlink():
+                    confine_read(inner, [root])
+
+
+def _entries(folder: Path) -> list[Path]:
+    try:
+        return sorted(folder.iterdir())
+    except OSError as exc:
+        raise DatasetError(folder, f"folder cannot be listed ({exc.strerror})") from exc
 
 
 def _count_rows(path: Path) -> int:
@@ -194,12 +222,11 @@ def resolve_inside(root: Path, csv_path: Path, name: str, line: int) -> Path:
         raise DatasetError(
             csv_path, f"filename {name!r} points outside the dataset", f"line {line}"
         )
-    path = (csv_path.parent / layout.IMAGE_DIR / candidate).resolve()
-    if not path.is_relative_to(root.resolve()):
-        raise DatasetError(
-            csv_path, f"filename {name!r} points outside the dataset", f"line {line}"
-        )
-    return path
+    path = csv_path.parent / layout.IMAGE_DIR / candidate
+    try:
+        return confine_read(path, [root], "image file")
+    except DatasetError as exc:
+        raise DatasetError(csv_path, f"filename {name!r}: {exc.problem}", f"line {line}") from exc
 
 
 def _image_loader(path: Path, record: str) -> Callable[[], np.ndarray]:

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+from hybridnav.datasets.confine import confine_read
 from hybridnav.datasets.layout import DEFAULT_GRAVITY
 from hybridnav.datasets.sensors import NonNegativeFloat, validation_problem
 from hybridnav.datasets.stands import Stand
@@ -149,7 +150,12 @@ def load_bag_options(path: Path | str) -> BagOptions:
     data = dict(data)
     for key in _PATH_KEYS:
         if isinstance(data.get(key), str):
-            data[key] = str((path.parent / data[key]).resolve())
+            # The mapping file's folder is the one extra root a bag dataset declares:
+            # what it names must stay inside it (docs/safety.md).
+            try:
+                data[key] = str(confine_read(path.parent / data[key], [path.parent], key))
+            except DatasetError as exc:
+                raise ConfigError(path, exc.problem, f"key '{key}'") from exc
     try:
         return BagOptions.model_validate(data)
     except ValidationError as exc:

@@ -1,6 +1,11 @@
 """Safe YAML reading and writing, and the opencv-matrix style of Kalibr and EuRoC.
 
-YAML is always loaded with ``yaml.safe_load``: a dataset is untrusted input.
+YAML is always loaded with a safe loader: a dataset is untrusted input.  It is
+also loaded bounded (``datasets.limits``): a file larger than ``MAX_YAML_BYTES``
+is refused before it is read, and a document whose aliases would expand to
+more than ``MAX_YAML_NODES`` nodes ("billion laughs") is refused after it is
+composed (a graph of shared nodes, as small as the text) and before it is
+constructed or validated, which is where the expansion would cost memory.
 Matrices are written ``{rows: R, cols: C, data: [row-major numbers]}`` as in
 EuRoC's ``sensor.yaml``; nested lists (Kalibr's ``camchain.yaml``) are read too.
 """
@@ -12,6 +17,7 @@ from typing import Any
 
 import numpy as np
 import yaml
+from hybridnav.datasets.limits import MAX_YAML_BYTES, MAX_YAML_NODES
 from hybridnav.pipeline.atomic import write_text
 from hybridnav.pipeline.errors import DatasetError
 
@@ -27,29 +33,96 @@ def _opencv_matrix(loader: yaml.SafeLoader, node: yaml.Node) -> dict[str, Any]:
 _OpenCVLoader.add_constructor("tag:yaml.org,2002:opencv-matrix", _opencv_matrix)
 
 
-def load_yaml(path: Path | str) -> Any:
-    """Load a YAML file safely; every failure becomes a ``DatasetError`` naming the file."""
+def read_text_limited(path: Path | str, max_bytes: int = MAX_YAML_BYTES) -> str:
+    """The UTF-8 text of a small input file, refused when larger than ``max_bytes``.
+
+    Raises:
+        DatasetError: the file is missing, too large or not UTF-8.
+    """
     path = Path(path)
     if not path.is_file():
         raise DatasetError(path, "file not found")
     try:
-        text = path.read_text(encoding="utf-8")
+        with open(path, "rb") as fh:
+            data = fh.read(max_bytes + 1)
+    except OSError as exc:
+        raise DatasetError(path, f"cannot be read ({exc.strerror})") from exc
+    if len(data) > max_bytes:
+        raise DatasetError(path, f"larger than {max_bytes} bytes, the limit for this file")
+    try:
+        return data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise DatasetError(path, f"not UTF-8 text ({exc.reason} at byte {exc.start})") from exc
+
+
+def _expanded_nodes(root: yaml.Node, limit: int) -> int:
+    """Nodes of the document once every alias is expanded, stopping past ``limit``.
+
+    Aliases are shared node objects in the composed graph, so each node's
+    expanded size is computed once (memoised) and the count costs one pass
+    over the text's nodes however large the expansion would be.
+
+    Raises:
+        ValueError: the expansion exceeds ``limit`` or an alias refers to itself.
+    """
+    sizes: dict[int, int] = {}
+    active: set[int] = set()
+
+    def size(node: yaml.Node) -> int:
+        key = id(node)
+        if key in sizes:
+            return sizes[key]
+        if key in active:
+            raise ValueError("an alias refers to the node that contains it")
+        active.add(key)
+        total = 1
+        if isinstance(node, yaml.SequenceNode):
+            children = node.value
+        elif isinstance(node, yaml.MappingNode):
+            children = [n for pair in node.value for n in pair]
+        else:
+            children = []
+        for child in children:
+            total += size(child)
+            if total > limit:
+                raise ValueError(f"aliases expand to more than {limit} nodes (an alias bomb?)")
+        active.discard(key)
+        sizes[key] = total
+        return total
+
+    return size(root)
+
+
+def load_yaml(path: Path | str, max_bytes: int = MAX_YAML_BYTES) -> Any:
+    """Load a YAML file safely and bounded; every failure is a ``DatasetError`` naming the file.
+
+    Args:
+        path: the file.
+        max_bytes: the largest file accepted (``MAX_YAML_BYTES`` by default).
+    """
+    path = Path(path)
+    text = read_text_limited(path, max_bytes)
     if text.startswith("%YAML:1.0"):
         text = text.split("\n", 1)[1] if "\n" in text else ""
+    loader = _OpenCVLoader(text)
     try:
-        return yaml.load(text, Loader=_OpenCVLoader)
+        node = loader.get_single_node()
+        if node is None:
+            return None
+        _expanded_nodes(node, MAX_YAML_NODES)
+        return loader.construct_document(node)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"line {mark.line + 1}" if mark is not None else None
         problem = getattr(exc, "problem", None) or str(exc)
         raise DatasetError(path, f"invalid YAML: {problem}", where) from exc
-    except ValueError as exc:
-        # Scalars that look like dates but are not ("2001-02-30") fail in the constructor.
-        raise DatasetError(path, f"invalid YAML value: {exc}") from exc
     except RecursionError as exc:
         raise DatasetError(path, "invalid YAML: nested too deeply") from exc
+    except ValueError as exc:
+        # Also scalars that look like dates but are not ("2001-02-30").
+        raise DatasetError(path, f"invalid YAML value: {exc}") from exc
+    finally:
+        loader.dispose()
 
 
 def dump_yaml(path: Path | str, data: Any) -> None:

@@ -17,7 +17,7 @@ from typing import Any
 
 import yaml
 from hybridnav.datasets.sensors import validation_problem
-from hybridnav.datasets.yamlio import load_yaml
+from hybridnav.datasets.yamlio import load_yaml, read_text_limited
 from hybridnav.pipeline.errors import ConfigError, DatasetError
 from hybridnav.pipeline.stage import Stage
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model
@@ -55,8 +55,10 @@ def read_config_file(path: Path) -> dict[str, Any]:
     suffix = path.suffix.lower()
     if suffix in TOML_SUFFIXES:
         try:
-            data: Any = tomllib.loads(path.read_text(encoding="utf-8"))
-        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+            data: Any = tomllib.loads(read_text_limited(path))
+        except DatasetError as exc:
+            raise ConfigError(path, exc.problem, exc.record) from exc
+        except tomllib.TOMLDecodeError as exc:
             raise ConfigError(path, f"invalid TOML: {exc}") from exc
     elif suffix in YAML_SUFFIXES:
         try:

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from hybridnav.datasets.limits import printable
+
 
 class HybridnavError(Exception):
     """Base of every error that the CLI reports as one line with a non-zero exit."""
@@ -33,8 +35,10 @@ class InputError(HybridnavError):
         self.path = Path(path)
         self.problem = problem
         self.record = record
-        where = f"{self.path}" if record is None else f"{self.path}: {record}"
-        super().__init__(f"{where}: {problem}")
+        # Paths, records and problems quote input text: escaped and bounded (docs/safety.md).
+        shown = printable(str(self.path), 300)
+        where = shown if record is None else f"{shown}: {printable(record, 120)}"
+        super().__init__(f"{where}: {printable(problem)}")
 
 
 class DatasetError(InputError):

@@ -27,10 +27,11 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from hybridnav.datasets.confine import confine_output, is_inside, relative_output
 from hybridnav.pipeline.atomic import write_text
 from hybridnav.pipeline.cache import file_sha256
 from hybridnav.pipeline.errors import StageError
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 MANIFEST_DIR = ".manifests"
 WORK_DIR = ".work"
@@ -75,6 +76,19 @@ class Manifest(BaseModel):
     skipped_records: int = 0
     """Records the dataset's readers had skipped (counted once each) when the stage finished."""
 
+    @field_validator("outputs")
+    @classmethod
+    def _relative_outputs(cls, v: dict[str, str]) -> dict[str, str]:
+        """A manifest is data anybody may have edited: an output outside ``OUT/<name>/``
+        (absolute, ``..``) makes the whole manifest invalid, so it is neither trusted
+        nor used to delete anything (docs/safety.md)."""
+        for rel in v:
+            try:
+                relative_output(rel)
+            except StageError as exc:
+                raise ValueError(str(exc)) from exc
+        return v
+
 
 def manifest_path(out_dir: Path, stage: str) -> Path:
     """Where the manifest of ``stage`` lives."""
@@ -116,10 +130,31 @@ def remove_manifest(out_dir: Path, stage: str) -> None:
 def outputs_intact(out_dir: Path, manifest: Manifest) -> bool:
     """Whether every output listed in ``manifest`` exists with the recorded SHA-256."""
     for rel, sha in manifest.outputs.items():
-        path = out_dir / rel
-        if not path.is_file() or file_sha256(path) != sha:
+        try:
+            path = confine_output(out_dir, rel)
+        except StageError:
+            return False
+        if path.is_symlink() or not path.is_file() or file_sha256(path) != sha:
             return False
     return True
+
+
+def check_layout(out: Path, out_dir: Path) -> None:
+    """Refuse an ``OUT/<name>/`` that is, or holds runner entries that are, links elsewhere.
+
+    Everything the runner writes goes below ``out_dir``; a symbolic link
+    planted as ``OUT/<name>``, ``.manifests``, ``.work``, ``.lock`` or
+    ``config.yaml`` would send those writes (and ``clear_work``'s deletions)
+    outside it.
+
+    Raises:
+        StageError: naming the entry.
+    """
+    if out_dir.is_symlink() or (out_dir.exists() and not is_inside(out_dir, out)):
+        raise StageError(f"{out_dir} is a symbolic link: the runner writes only inside OUT")
+    for name in RESERVED:
+        if (out_dir / name).is_symlink():
+            raise StageError(f"{out_dir / name} is a symbolic link: refusing to write through it")
 
 
 @contextlib.contextmanager
@@ -130,6 +165,7 @@ def locked(out_dir: Path) -> Iterator[None]:
     same name in one batch, or two runs into the same OUT).  The kernel drops
     the lock when its process dies, so a killed run never blocks the next one.
     """
+    check_layout(out_dir.parent, out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     with open(out_dir / LOCK_FILE, "a+b") as fh:
         try:
@@ -184,14 +220,17 @@ def install_outputs(
     if reserved:
         raise StageError(f"wrote {reserved[0]}, a name reserved for the runner")
     hashes = {rel: file_sha256(work_dir / rel) for rel in files}
+    targets = {rel: confine_output(out_dir, rel) for rel in files}
+    stale = [] if previous is None else [r for r in previous.outputs if r not in hashes]
+    stale_paths = [confine_output(out_dir, rel) for rel in stale]
     remove_manifest(out_dir, stage)
-    for rel in files:
-        target = out_dir / rel
+    for rel, target in targets.items():
         target.parent.mkdir(parents=True, exist_ok=True)
+        if not is_inside(target.parent, out_dir):
+            raise StageError(f"output folder of {rel} leads outside {out_dir}")
         os.replace(work_dir / rel, target)
-    if previous is not None:
-        for rel in previous.outputs:
-            if rel not in hashes:
-                (out_dir / rel).unlink(missing_ok=True)
+    for path in stale_paths:
+        if path.is_symlink() or path.is_file():
+            path.unlink()
     shutil.rmtree(work_dir, ignore_errors=True)
     return hashes

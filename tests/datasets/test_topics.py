@@ -72,11 +72,11 @@ def test_options_file_relative_paths(tmp_path: Path) -> None:
     path = tmp_path / "sub" / "topics.yaml"
     path.parent.mkdir()
     path.write_text(
-        "imu: /imu\nlasers: {scan0: /h, scan1: /v}\nextrinsics: ../rig.urdf\nname: walk\n"
+        "imu: /imu\nlasers: {scan0: /h, scan1: /v}\nextrinsics: urdf/rig.urdf\nname: walk\n"
         "stand: {type: hoang2014}\nkind: calibration\n"
     )
     opts = load_bag_options(path)
-    assert opts.extrinsics == (tmp_path / "rig.urdf").resolve()
+    assert opts.extrinsics == (tmp_path / "sub" / "urdf" / "rig.urdf").resolve()
     assert opts.lasers == {"scan0": "/h", "scan1": "/v"} and opts.stand.type == "hoang2014"
 
 
