@@ -71,7 +71,7 @@ def relative_output(rel: str) -> str:
         or not rel.isprintable()
         or any(p in ("", ".", "..") for p in parts)
     ):
-        raise StageError(f"output path {printable(rel, 120)!r} is not a path inside OUT/<name>/")
+        raise StageError(f"output path '{printable(rel, 120)}' is not a path inside OUT/<name>/")
     return rel
 
 
@@ -88,5 +88,5 @@ def confine_output(out_dir: Path, rel: str) -> Path:
     """
     path = out_dir / relative_output(rel)
     if not is_inside(path.parent, out_dir):
-        raise StageError(f"output path {printable(rel, 120)!r} leads outside {out_dir}")
+        raise StageError(f"output path '{printable(rel, 120)}' leads outside {out_dir}")
     return path

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from hybridnav.datasets.limits import MAX_IMAGE_PIXELS
 from hybridnav.pipeline.errors import DatasetError
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -22,6 +23,57 @@ PNG_END = b"IEND\xaeB`\x82"
 """The IEND chunk type and its CRC: the last 8 bytes of every complete PNG."""
 JPEG_START = b"\xff\xd8"
 JPEG_END = b"\xff\xd9"
+HEADER_BYTES = 1 << 18
+"""Bytes read to find an image's declared size: PNG's IHDR is at byte 16, a JPEG's
+SOF marker follows its APP segments (EXIF, ICC), at most 64 kB each in practice."""
+_JPEG_SOF = {0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF}
+_JPEG_NO_LENGTH = {0x01, *range(0xD0, 0xD8)}
+
+
+def declared_size(head: bytes) -> tuple[int, int] | None:
+    """``(width, height)`` an image's header declares, from its first bytes.
+
+    ``None`` for a format other than PNG and JPEG or a header that does not say
+    within ``head`` (OpenCV's own limit then applies).  Reading the header is
+    how a 60000 x 60000 PNG is refused before OpenCV allocates 3.6 GB for it.
+    """
+    if head.startswith(PNG_SIGNATURE) and len(head) >= 24 and head[12:16] == b"IHDR":
+        return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+    if not head.startswith(JPEG_START):
+        return None
+    i = 2
+    while i + 4 <= len(head):
+        if head[i] != 0xFF:
+            return None
+        marker = head[i + 1]
+        if marker == 0xFF:
+            i += 1
+            continue
+        if marker in _JPEG_NO_LENGTH:
+            i += 2
+            continue
+        length = int.from_bytes(head[i + 2 : i + 4], "big")
+        if marker in _JPEG_SOF and i + 9 <= len(head):
+            height = int.from_bytes(head[i + 5 : i + 7], "big")
+            return int.from_bytes(head[i + 7 : i + 9], "big"), height
+        if length < 2:
+            return None
+        i += 2 + length
+    return None
+
+
+def size_problem(head: bytes) -> str | None:
+    """Why an image whose file starts with ``head`` must not be decoded, or ``None``."""
+    size = declared_size(head)
+    if size is None:
+        return None
+    width, height = size
+    if width * height > MAX_IMAGE_PIXELS:
+        return (
+            f"image header declares {width}x{height} pixels, "
+            f"above the limit of {MAX_IMAGE_PIXELS} pixels"
+        )
+    return None
 
 
 def image_file_problem(path: Path) -> str | None:
@@ -41,21 +93,24 @@ def image_file_problem(path: Path) -> str | None:
     suffix = path.suffix.lower()
     if suffix not in (".png", ".jpg", ".jpeg"):
         return None
-    with open(path, "rb") as fh:
-        head = fh.read(8)
-        fh.seek(max(0, size - 16))
-        tail = fh.read()
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(HEADER_BYTES)
+            fh.seek(max(0, size - 16))
+            tail = fh.read()
+    except OSError as exc:
+        return f"image file not readable ({exc.strerror})"
     if suffix == ".png":
-        if head != PNG_SIGNATURE:
+        if not head.startswith(PNG_SIGNATURE):
             return "corrupt PNG (no PNG signature)"
         if not tail.endswith(PNG_END):
             return "corrupt PNG (truncated: no IEND chunk at the end)"
-        return None
+        return size_problem(head)
     if not head.startswith(JPEG_START):
         return "corrupt JPEG (no start-of-image marker)"
     if JPEG_END not in tail:
         return "corrupt JPEG (truncated: no end-of-image marker)"
-    return None
+    return size_problem(head)
 
 
 def normalise(image: np.ndarray) -> np.ndarray:
@@ -75,7 +130,17 @@ def read_image_file(path: Path, record: str) -> np.ndarray:
     """
     if not path.is_file():
         raise DatasetError(path, "image file not found", record)
-    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    try:
+        with open(path, "rb") as fh:
+            problem = size_problem(fh.read(HEADER_BYTES))
+    except OSError as exc:
+        raise DatasetError(path, f"image file not readable ({exc.strerror})", record) from exc
+    if problem is not None:
+        raise DatasetError(path, problem, record)
+    try:
+        image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    except cv2.error as exc:
+        raise DatasetError(path, "unreadable or corrupt image (OpenCV refused it)", record) from exc
     if image is None:
         raise DatasetError(path, "unreadable or corrupt image", record)
     return normalise(image)
@@ -84,7 +149,13 @@ def read_image_file(path: Path, record: str) -> np.ndarray:
 def decode_image_bytes(data: bytes | np.ndarray, path: Path, record: str) -> np.ndarray:
     """Decode a compressed image (PNG, JPEG, ...) held in memory, as a bag's CompressedImage."""
     buf = np.frombuffer(data, dtype=np.uint8)
-    image = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED) if buf.size else None
+    problem = size_problem(buf[:HEADER_BYTES].tobytes())
+    if problem is not None:
+        raise DatasetError(path, problem, record)
+    try:
+        image = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED) if buf.size else None
+    except cv2.error as exc:
+        raise DatasetError(path, "unreadable or corrupt compressed image", record) from exc
     if image is None:
         raise DatasetError(path, "unreadable or corrupt compressed image", record)
     return normalise(image)

@@ -8,8 +8,9 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
+from hybridnav.datasets.limits import name_problem
 from hybridnav.datasets.stands import Stand
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 DATASET_YAML = "dataset.yaml"
 SENSOR_YAML = "sensor.yaml"
@@ -51,6 +52,16 @@ class DatasetInfo(BaseModel):
     """The calibration stand (required for calibration sessions)."""
     notes: Any = None
     """Free-form notes, kept as written."""
+
+    @field_validator("name")
+    @classmethod
+    def _safe_name(cls, v: str) -> str:
+        """The name becomes ``OUT/<name>/`` and is printed: printable, short, one folder
+        name (``datasets.limits.name_problem``, docs/safety.md)."""
+        problem = name_problem(v)
+        if problem is not None:
+            raise ValueError(f"the dataset name {problem}")
+        return v
 
 
 def sensor_kind(folder_name: str) -> str | None:

@@ -25,9 +25,16 @@ from hybridnav.pipeline.config import (
 )
 from hybridnav.pipeline.errors import ConfigError
 from hybridnav.pipeline.executors import Executor, OnEvent
+from hybridnav.pipeline.invariants import (
+    check_calibration,
+    check_names,
+    check_out,
+    check_out_overlap,
+    named_datasets,
+)
 from hybridnav.pipeline.plan import check_selection, stages_to_load
 from hybridnav.pipeline.progress import discard
-from hybridnav.pipeline.registry import STAGES, Registry, load_stages
+from hybridnav.pipeline.registry import STAGES, Registry, load_object, load_stages
 from hybridnav.pipeline.runner import DEFAULT_OPENER, JobResult, JobSpec
 
 
@@ -54,7 +61,9 @@ def prepare_jobs(
 
     Raises:
         ConfigError: no dataset, a dataset given twice, an unknown stage, an
-            invalid config file or a missing calibration file.
+            invalid config file, a missing or invalid calibration file, an OUT
+            that cannot be written or overlaps an input, two datasets of one
+            name (``pipeline.invariants``).
         StageError: a stage module that is needed cannot be loaded.
     """
     if not datasets:
@@ -66,13 +75,18 @@ def prepare_jobs(
             raise ConfigError(path, f"dataset given twice (also as {seen[resolved]})")
         seen[resolved] = Path(path)
     check_selection(stages, list(registry))
-    if calibration is not None and not Path(calibration).is_file():
-        raise ConfigError(calibration, "calibration file not found")
+    check_out(Path(out))
+    check_out_overlap(Path(out), list(seen.values()))
+    if calibration is not None:
+        check_calibration(Path(calibration))
     raw = read_config_file(config) if config is not None else {}
     check_sections(raw, list(registry), config)
     loaded = load_stages(stages_to_load(stages, raw, list(registry)), registry)
     effective = load_run_config(config, run_config_model(loaded))
     data = effective.model_dump(mode="json")
+    open_for_run = load_object(opener)
+    named = named_datasets(list(seen.values()), lambda p: open_for_run(p, effective))
+    check_names(Path(out), named, list(seen.values()))
     return [
         JobSpec(
             dataset=str(path),

@@ -41,7 +41,7 @@ def calibrate(
     """Calibrate the laser→camera extrinsic T_CL on a stand session (SPEC section 6 outputs)."""
     import yaml
     from hybridnav.pipeline.batch import prepare_jobs
-    from hybridnav.pipeline.cli_run import execute
+    from hybridnav.pipeline.cli_run import batch_exit_code, execute
     from hybridnav.pipeline.config import read_config_file
 
     if method is None:
@@ -61,8 +61,7 @@ def calibrate(
     for r in results:
         if r.ok and r.out_dir is not None:
             _print_summary(Path(r.out_dir), Console())
-    if not all(r.ok for r in results):
-        raise typer.Exit(1)
+    raise typer.Exit(batch_exit_code(results, own_codes=True))
 
 
 def _print_summary(folder: Path, console: Console) -> None:

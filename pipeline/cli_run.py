@@ -106,7 +106,7 @@ def run(
     ] = None,
 ) -> None:
     """Run the pipeline's stages on every DATASET, reusing cached outputs."""
-    selected = [s.strip() for s in stages.split(",") if s.strip()] if stages else None
+    selected = parse_stages(stages)
     results = execute(
         datasets,
         out,
@@ -117,8 +117,54 @@ def run(
         scheduler=scheduler,
         workers=workers,
     )
-    if not all(r.ok for r in results):
-        raise typer.Exit(1)
+    raise typer.Exit(batch_exit_code(results))
+
+
+def parse_stages(value: str | None) -> list[str] | None:
+    """``--stages a,b`` as names; ``None`` when the option is absent.
+
+    An empty value (``--stages ""``), an empty item (``a,,b``) or a name given
+    twice is a mistake, not a request for every stage.
+
+    Raises:
+        ConfigError: naming ``--stages`` and the problem.
+    """
+    from hybridnav.pipeline.errors import ConfigError
+
+    if value is None:
+        return None
+    names = [s.strip() for s in value.split(",")]
+    if any(not n for n in names):
+        raise ConfigError("--stages", f"empty stage name in {value!r} (give e.g. ingest,fuse)")
+    if len(set(names)) != len(names):
+        raise ConfigError("--stages", f"a stage is named twice in {value!r}")
+    return names
+
+
+def batch_exit_code(results: Sequence[JobResult], own_codes: bool = False) -> int:
+    """The exit code of a batch (README *Exit codes*, docs/safety.md).
+
+    0 when every job is ok; 2 when nothing was applicable (every dataset's
+    selected stages are for another kind of session), with a line on stderr
+    saying so; 1 when a dataset failed, or with ``own_codes`` (a one-dataset
+    command such as ``calibrate``) the failed jobs' own code when they agree
+    (3 for an untrustworthy calibration, 2 for bad input).
+    """
+    from hybridnav.datasets.limits import printable
+
+    failed = [r for r in results if not r.ok]
+    if failed:
+        codes = {r.exit_code for r in failed}
+        return codes.pop() if own_codes and len(codes) == 1 and 0 not in codes else 1
+    if results and all(r.not_applicable and not r.stages for r in results):
+        stages = ", ".join(sorted({s for r in results for s in r.not_applicable}))
+        names = ", ".join(printable(r.name or r.dataset, 60) for r in results)
+        Console(stderr=True, highlight=False).print(
+            f"error: {stages} does not apply to {names} (another kind of session): nothing ran",
+            markup=False,
+        )
+        return 2
+    return 0
 
 
 def register(app: typer.Typer) -> None:

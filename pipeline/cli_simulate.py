@@ -27,6 +27,63 @@ def register(app: typer.Typer) -> None:
     app.add_typer(simulate_app, name="simulate")
 
 
+_FORCE_HELP = "Replace OUT even when it is not a dataset hybridnav simulated (it is deleted)."
+
+
+def check_target(out: Path, force: bool) -> Path:
+    """The folder to simulate into, refused when replacing it could lose a user's files.
+
+    ``simulate`` replaces OUT atomically; that is only safe when OUT is absent,
+    an empty folder, or a dataset written by ``hybridnav simulate`` (its
+    ``dataset.yaml`` notes say so).  Anything else (a file, a folder of the
+    user's data, a recording) needs ``--force``.  ``.`` and other names
+    without a final component are refused: the dataset's folder would be the
+    current one.
+
+    Raises:
+        ConfigError: naming OUT and why it is kept.
+    """
+    from hybridnav.datasets.layout import DATASET_YAML
+    from hybridnav.datasets.yamlio import load_yaml
+    from hybridnav.pipeline.errors import ConfigError, InputError
+
+    resolved = out.resolve()
+    if out.name in ("", ".", "..") or resolved == resolved.parent:
+        raise ConfigError(out, "give a new folder name for the dataset (not '.', '..' or '/')")
+    check_name(out.name, "OUT")
+    if force or not (out.exists() or out.is_symlink()):
+        return out
+    if not out.is_dir() or out.is_symlink():
+        raise ConfigError(out, "exists and is not a folder; --force replaces it")
+    if not any(out.iterdir()):
+        return out
+    try:
+        info = load_yaml(out / DATASET_YAML)
+    except InputError:
+        info = None
+    notes = info.get("notes") if isinstance(info, dict) else None
+    simulator = notes.get("simulator") if isinstance(notes, dict) else None
+    if not (isinstance(simulator, str) and simulator.startswith("hybridnav simulate")):
+        raise ConfigError(
+            out, "is a non-empty folder that hybridnav did not simulate; --force replaces it"
+        )
+    return out
+
+
+def check_name(name: str, option: str) -> None:
+    """Refuse a dataset name that could not be ``OUT/<name>/`` of a run or printed safely.
+
+    Raises:
+        ConfigError: naming the option.
+    """
+    from hybridnav.datasets.limits import name_problem, printable
+    from hybridnav.pipeline.errors import ConfigError
+
+    problem = name_problem(name)
+    if problem is not None:
+        raise ConfigError(option, f"dataset name '{printable(name, 40)}' {problem}")
+
+
 class _Bar:
     """A rich progress bar behind the ``pipeline.stage.Progress`` interface."""
 
@@ -74,6 +131,7 @@ def calibration_command(
         Path | None,
         typer.Option(help="YAML of stand parameters overriding the defaults (b, d, m, ...)."),
     ] = None,
+    force: Annotated[bool, typer.Option("--force", help=_FORCE_HELP)] = False,
 ) -> None:
     """Simulate a calibration session: the stand in random poses before the camera + laser."""
     from hybridnav.datasets.simulate.calibration_options import (
@@ -83,6 +141,7 @@ def calibration_command(
     from hybridnav.datasets.simulate.calibration_writer import simulate_calibration
     from rich.progress import Progress
 
+    check_target(out, force)
     stand_model = stand_from_options(stand, stand_file)
     config = config_from_options(
         stand_model,
@@ -142,10 +201,14 @@ def navigation_command(
     name: Annotated[
         str | None, typer.Option(help="Dataset name (default: the folder's name).")
     ] = None,
+    force: Annotated[bool, typer.Option("--force", help=_FORCE_HELP)] = False,
 ) -> None:
     """Simulate a navigation session: IMU, camera and laser(s) driven through a scene."""
     from hybridnav.datasets.simulate.navigation_options import navigation_config
 
+    check_target(out, force)
+    if name is not None:
+        check_name(name, "--name")
     config = navigation_config(
         scene=scene,
         duration_s=duration,

@@ -10,8 +10,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from hybridnav.datasets.limits import printable
-
 
 class HybridnavError(Exception):
     """Base of every error that the CLI reports as one line with a non-zero exit."""
@@ -36,6 +34,9 @@ class InputError(HybridnavError):
         self.problem = problem
         self.record = record
         # Paths, records and problems quote input text: escaped and bounded (docs/safety.md).
+        # Imported here: ``hybridnav --help`` must not import the datasets package.
+        from hybridnav.datasets.limits import printable
+
         shown = printable(str(self.path), 300)
         where = shown if record is None else f"{shown}: {printable(record, 120)}"
         super().__init__(f"{where}: {printable(problem)}")

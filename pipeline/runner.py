@@ -19,12 +19,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+from hybridnav.datasets.confine import overlap
 from hybridnav.datasets.dataset import Dataset
+from hybridnav.datasets.limits import name_problem, printable
 from hybridnav.pipeline.atomic import write_text
 from hybridnav.pipeline.cache import config_hash, dataset_fingerprint, file_sha256, stage_key
 from hybridnav.pipeline.config import RunConfig, config_to_yaml, parse_run_config, run_config_model
 from hybridnav.pipeline.costs import CostMeter
 from hybridnav.pipeline.errors import DatasetError, HybridnavError, StageError
+from hybridnav.pipeline.invariants import io_problem
 from hybridnav.pipeline.plan import Plan, make_plan, stages_to_load
 from hybridnav.pipeline.progress import JobReporter, Send, discard
 from hybridnav.pipeline.registry import STAGES, load_object, load_stages
@@ -96,6 +99,8 @@ class JobResult:
         error: the one-line error of a failed job.
         traceback: the traceback of an unexpected (non-hybridnav) error, for bug reports.
         out_dir: ``OUT/<dataset name>/`` when known.
+        exit_code: the documented exit code of the error (0 when ok; 3 for an
+            untrustworthy calibration, 2 for bad input, see ``pipeline.errors``).
     """
 
     dataset: str
@@ -108,6 +113,7 @@ class JobResult:
     error: str | None = None
     traceback: str | None = None
     out_dir: str | None = None
+    exit_code: int = 0
 
     def count(self, status: StageStatus) -> int:
         """How many stages ended with ``status``."""
@@ -115,10 +121,19 @@ class JobResult:
 
 
 def _check_name(ds: Dataset) -> str:
-    name = ds.name
-    if name in ("", ".", "..") or "/" in name or "\\" in name or name.startswith("."):
-        raise DatasetError(ds.root, f"dataset name {name!r} cannot be a folder name under OUT")
-    return name
+    """The dataset's name, refused unless it is a safe folder name and terminal text."""
+    problem = name_problem(ds.name)
+    if problem is not None:
+        shown = printable(ds.name, 40)
+        raise DatasetError(ds.root, f"dataset name '{shown}' {problem}: it names OUT/<name>/")
+    return ds.name
+
+
+def _check_not_input(out_dir: Path, dataset: Path) -> None:
+    """A job never writes into its own input (``pipeline.invariants`` checks the whole
+    batch before it starts; this guards a job run on its own)."""
+    if overlap(out_dir, dataset):
+        raise DatasetError(dataset, f"{out_dir} overlaps the dataset: inputs are never modified")
 
 
 def _written(work_dir: Path, output: str) -> bool:
@@ -148,10 +163,8 @@ class _Job:
         """Run or reuse every planned stage (the caller holds the folder's lock)."""
         clear_work(out_dir)
         write_text(out_dir / CONFIG_YAML, config_to_yaml(self.config))
-        root = Path(self.spec.dataset)
-        out = Path(self.spec.out).resolve()
-        exclude = out if out.is_relative_to(root.resolve()) else None
-        base = {"dataset": dataset_fingerprint(root, exclude)}
+        # OUT never lies inside the dataset (pipeline.invariants), so nothing is excluded.
+        base = {"dataset": dataset_fingerprint(Path(self.spec.dataset))}
         if self.calibration is not None:
             base["calibration"] = file_sha256(self.calibration)
         for stage in plan.stages:
@@ -241,6 +254,7 @@ def run_job(spec: JobSpec, send: Send = discard) -> JobResult:
     plan: Plan | None = None
     error: str | None = None
     trace: str | None = None
+    code = 0
     try:
         job = _Job(spec, reporter)
         opener = load_object(spec.opener)
@@ -249,12 +263,16 @@ def run_job(spec: JobSpec, send: Send = discard) -> JobResult:
         plan = make_plan(job.stages, spec.stages, ds.info.kind)
         reporter.job_started(name, len(plan.stages))
         out_dir = Path(spec.out) / name
+        _check_not_input(out_dir, Path(spec.dataset))
         with locked(out_dir):
             job.run(ds, out_dir, plan)
     except HybridnavError as exc:
-        error = str(exc)
+        error, code = printable(str(exc)), exc.exit_code
+    except OSError as exc:
+        # Disk full, read-only OUT: the user's problem to fix, not a bug (no traceback).
+        error, code = io_problem(exc), 1
     except Exception as exc:
-        error = f"{type(exc).__name__}: {exc}"
+        error, code = printable(f"{type(exc).__name__}: {exc}"), 1
         trace = traceback.format_exc()
     failed = job.outcomes[-1] if job is not None and job.outcomes else None
     if error is not None and failed is not None and failed.status == "failed":
@@ -270,4 +288,5 @@ def run_job(spec: JobSpec, send: Send = discard) -> JobResult:
         error=error,
         traceback=trace,
         out_dir=str(out_dir) if out_dir is not None else None,
+        exit_code=code,
     )

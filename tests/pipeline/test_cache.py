@@ -6,7 +6,9 @@ import json
 import os
 from pathlib import Path
 
+import pytest
 from hybridnav.pipeline.cache import SMALL_FILE_BYTES
+from hybridnav.pipeline.errors import ConfigError
 from hybridnav.pipeline.runner import run_job
 from hybridnav.pipeline.workspace import (
     WORK_DIR,
@@ -190,7 +192,9 @@ def test_promised_outputs_and_reserved_names_are_checked(make_dataset, tmp_path)
         assert not (out / "nav" / "notes.txt").exists()
 
 
-def test_an_out_folder_inside_the_dataset_does_not_invalidate_it(make_dataset):
+def test_an_out_folder_inside_the_dataset_is_refused(make_dataset):
+    # Issue 23 item 6: outputs written into an input modify it; refused before any work.
     ds = make_dataset("nav")
-    assert run_toy(ds, ds / "out").ok
-    assert set(statuses(run_toy(ds, ds / "out")).values()) == {"cached"}
+    with pytest.raises(ConfigError, match="inside the input dataset"):
+        run_toy(ds, ds / "out")
+    assert not (ds / "out").exists()
