@@ -3,6 +3,11 @@
 An interrupted run must never leave a half-written file that a later run
 would trust, so every output goes to a temporary file in the same folder
 (same file system, so ``os.replace`` is atomic) and is renamed at the end.
+
+File modes: ``tempfile`` creates files 0600 and folders 0700, which a rename
+would carry onto outputs that ``open()`` would have created 0644; every
+output therefore gets the mode the user's umask gives a new file (or folder),
+one policy for all outputs (docs/safety.md).
 """
 
 from __future__ import annotations
@@ -14,6 +19,25 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO
+
+
+def _umask() -> int:
+    """The process umask, read without changing it (``/proc``) where Linux allows."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except OSError:
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def umask_mode(path: Path, folder: bool = False) -> None:
+    """Give ``path`` the mode a plain ``open()`` (or ``mkdir``) would have given it."""
+    os.chmod(path, (0o777 if folder else 0o666) & ~_umask())
 
 
 @contextlib.contextmanager
@@ -33,6 +57,8 @@ def atomic_path(path: Path | str) -> Iterator[Path]:
     tmp = Path(tmp_name)
     try:
         yield tmp
+        if tmp.exists():
+            umask_mode(tmp)
         os.replace(tmp, path)
     finally:
         if tmp.exists():
@@ -75,6 +101,7 @@ def atomic_dir(path: Path | str) -> Iterator[Path]:
     tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
     try:
         yield tmp
+        umask_mode(tmp, folder=True)
         if path.exists():
             old = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".old", dir=path.parent))
             os.replace(path, old / path.name)

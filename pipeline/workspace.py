@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from hybridnav.datasets.confine import confine_output, is_inside, relative_output
-from hybridnav.pipeline.atomic import write_text
+from hybridnav.pipeline.atomic import umask_mode, write_text
 from hybridnav.pipeline.cache import file_sha256
 from hybridnav.pipeline.errors import StageError
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
@@ -228,6 +228,7 @@ def install_outputs(
         target.parent.mkdir(parents=True, exist_ok=True)
         if not is_inside(target.parent, out_dir):
             raise StageError(f"output folder of {rel} leads outside {out_dir}")
+        umask_mode(work_dir / rel)
         os.replace(work_dir / rel, target)
     for path in stale_paths:
         if path.is_symlink() or path.is_file():

@@ -40,6 +40,7 @@ from hybridnav.datasets.groundtruth import read_stand_poses
 from hybridnav.datasets.records import CameraFrame, LaserScan
 from hybridnav.datasets.sensors import CameraConfig
 from hybridnav.datasets.stands import CheckerboardStand, Morozov2024Stand, RingStand
+from hybridnav.pipeline.errors import StageError
 from hybridnav.pipeline.stage import Progress
 from hybridnav.reports.collect import Collected
 from hybridnav.reports.config import ReportConfig
@@ -407,16 +408,36 @@ def write_recording(
     )
     rec.set_log_time_enabled(False)
     rec.set_log_tick_enabled(False)
-    rec.save(path, default_blueprint=_blueprint(ds.info.kind))
-    rec.send_recording_name(ds.name)
-    time = _Time(_epoch(ds, c))
-    mounts = mounts_used(ds, c)
-    _log_static(rec, ds, mounts)
-    _log_body(rec, ds, c, time, config.rerun_pose_hz)
-    _log_stand(rec, ds, c, time)
-    _log_paths(rec, c)
-    _log_map(rec, c, config.rerun_map_points)
-    _log_metrics(rec, c, time)
-    _log_streams(rec, ds, mounts, time, config, progress)
-    rec.flush()
-    rec.disconnect()
+    try:
+        rec.save(path, default_blueprint=_blueprint(ds.info.kind))
+        rec.send_recording_name(ds.name)
+        time = _Time(_epoch(ds, c))
+        mounts = mounts_used(ds, c)
+        _log_static(rec, ds, mounts)
+        _log_body(rec, ds, c, time, config.rerun_pose_hz)
+        _log_stand(rec, ds, c, time)
+        _log_paths(rec, c)
+        _log_map(rec, c, config.rerun_map_points)
+        _log_metrics(rec, c, time)
+        _log_streams(rec, ds, mounts, time, config, progress)
+        _flush(rec, path)
+    finally:
+        # Whatever happened, the sink's writer thread is stopped here, never left
+        # for the interpreter's exit to wait on (issue 23: disk full hung the run).
+        rec.disconnect()
+
+
+FLUSH_TIMEOUT_S = 60.0
+"""Longest wait for rerun's file-writer thread to write what was logged: far above the
+seconds a report's recording takes, short enough that a stuck disk ends the run."""
+
+
+def _flush(rec: rr.RecordingStream, path: Path) -> None:
+    """Wait (bounded) for the recording to reach the disk; a writer that died or hangs
+    (disk full, read-only) becomes a ``StageError`` naming the file."""
+    try:
+        rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
+    except RuntimeError as exc:
+        raise StageError(
+            f"{path}: the rerun file writer failed ({exc}); disk full or not writable?"
+        ) from exc
