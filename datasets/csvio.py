@@ -53,7 +53,7 @@ def read_csv_blocks(
         DatasetError: a missing, empty or non-UTF-8 file, a header that does not start
             with ``#`` or has the wrong number of columns, a row with the wrong number
             of fields, an empty line, a file cut off mid-line, a value that is not a
-            number, or timestamps that are not strictly increasing.
+            number, a negative timestamp, or timestamps that are not strictly increasing.
     """
     if not path.is_file():
         raise DatasetError(path, "file not found")
@@ -164,6 +164,14 @@ def _check_order(path: Path, block: CsvBlock, last_t: int | None) -> int | None:
     t = block.t_ns
     if t.size == 0:
         return last_t
+    negative = np.flatnonzero(t < 0)
+    if negative.size:
+        # A negative stamp made a 10 s session "54 years" long (issue 23): nanoseconds
+        # since the epoch or since the recording's start are never negative.
+        i = int(negative[0])
+        raise DatasetError(
+            path, f"negative timestamp ({int(t[i])} ns)", f"line {block.first_line + i}"
+        )
     prev = np.concatenate([[last_t], t[:-1]]) if last_t is not None else None
     steps = np.diff(t) if prev is None else t - prev
     offset = 1 if prev is None else 0

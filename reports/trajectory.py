@@ -25,6 +25,7 @@ from evo.core.trajectory import PoseTrajectory3D
 from evo.core.units import Unit
 from evo.tools import file_interface
 from hybridnav.datasets.geometry import invert_T, so3_log
+from hybridnav.pipeline.errors import DatasetError
 from scipy.stats import chi2
 
 MAX_DIFF_S = 0.01
@@ -34,8 +35,11 @@ COV_MATCH_S = 1e-3
 
 
 def read_tum(path: Path) -> PoseTrajectory3D:
-    """A TUM file read by evo's own reader."""
-    return file_interface.read_tum_trajectory_file(str(path))
+    """A TUM file read by evo's own reader; a truncated or edited file is bad input."""
+    try:
+        return file_interface.read_tum_trajectory_file(str(path))
+    except file_interface.FileInterfaceException as exc:
+        raise DatasetError(path, f"not a readable TUM trajectory ({exc})") from exc
 
 
 @dataclass(frozen=True)

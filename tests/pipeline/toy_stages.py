@@ -18,7 +18,7 @@ import numpy as np
 from hybridnav.datasets.dataset import Dataset
 from hybridnav.datasets.open import open_dataset
 from hybridnav.pipeline.config import RunConfig
-from hybridnav.pipeline.errors import DatasetError
+from hybridnav.pipeline.errors import CalibrationError, DatasetError
 from hybridnav.pipeline.stage import Stage, StageContext
 from pydantic import BaseModel, ConfigDict
 
@@ -159,3 +159,14 @@ SLOPPY = Stage(
 )
 SLOPPY_REGISTRY = {"count": "toy_stages:COUNT", "sloppy": "toy_stages:SLOPPY"}
 OPENER = "toy_stages:open_toy"
+
+
+def _untrusted(ctx: StageContext) -> None:
+    raise CalibrationError("0 valid views: no trustworthy T_CL")
+
+
+UNTRUSTED = Stage(
+    "untrusted", "1", ("calibration", "navigation"), ("count",), ("never.txt",), _untrusted,
+    CalOnlyConfig,
+)  # fmt: skip
+UNTRUSTED_REGISTRY = {"count": "toy_stages:COUNT", "untrusted": "toy_stages:UNTRUSTED"}
