@@ -33,8 +33,13 @@ class InputError(HybridnavError):
         self.path = Path(path)
         self.problem = problem
         self.record = record
-        where = f"{self.path}" if record is None else f"{self.path}: {record}"
-        super().__init__(f"{where}: {problem}")
+        # Paths, records and problems quote input text: escaped and bounded (docs/safety.md).
+        # Imported here: ``hybridnav --help`` must not import the datasets package.
+        from hybridnav.datasets.limits import printable
+
+        shown = printable(str(self.path), 300)
+        where = shown if record is None else f"{shown}: {printable(record, 120)}"
+        super().__init__(f"{where}: {printable(problem)}")
 
 
 class DatasetError(InputError):

@@ -39,6 +39,7 @@ from evo.core.sync_method import SyncMethod
 from evo.core.trajectory import PoseTrajectory3D
 from evo.core.units import Unit
 from evo.tools import file_interface
+from hybridnav.datasets.errors import DatasetError
 from hybridnav.datasets.geometry import R_to_quat_wxyz, make_T, so3_exp
 from scipy.stats import chi2
 
@@ -63,8 +64,11 @@ def to_evo(t_ns: np.ndarray, poses: np.ndarray, name: str) -> PoseTrajectory3D:
 
 
 def read_tum(path: Path) -> PoseTrajectory3D:
-    """A TUM file read by evo's own reader."""
-    return file_interface.read_tum_trajectory_file(str(path))
+    """A TUM file read by evo's own reader; a truncated or edited file is bad input."""
+    try:
+        return file_interface.read_tum_trajectory_file(str(path))
+    except file_interface.FileInterfaceException as exc:
+        raise DatasetError(path, f"not a readable TUM trajectory ({exc})") from exc
 
 
 def _yaw(R: np.ndarray) -> float:

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 from hybridnav.datasets.dataset import Dataset
-from hybridnav.datasets.errors import DatasetError
+from hybridnav.datasets.errors import CalibrationError, DatasetError
 from hybridnav.datasets.open import open_dataset
 from hybridnav.pipeline.config import RunConfig
 from hybridnav.stages.contract import Stage, StageContext
@@ -153,3 +153,14 @@ REGISTRY = {
 SLOPPY = Stage("sloppy", ("navigation",), ("count",), ("figures/*.png",), _sloppy, SloppyConfig)
 SLOPPY_REGISTRY = {"count": "toy_stages:COUNT", "sloppy": "toy_stages:SLOPPY"}
 OPENER = "toy_stages:open_toy"
+
+
+def _untrusted(ctx: StageContext) -> None:
+    raise CalibrationError("0 valid views: no trustworthy T_CL")
+
+
+UNTRUSTED = Stage(
+    "untrusted", "1", ("calibration", "navigation"), ("count",), ("never.txt",), _untrusted,
+    CalOnlyConfig,
+)  # fmt: skip
+UNTRUSTED_REGISTRY = {"count": "toy_stages:COUNT", "untrusted": "toy_stages:UNTRUSTED"}
