@@ -31,6 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from hybridnav.benchmarks.results import write_result
 from hybridnav.datasets.groundtruth import FeaturePoints, GroundTruth
 from hybridnav.datasets.native import open_native
 from hybridnav.datasets.records import LaserScan
@@ -263,7 +264,25 @@ def main() -> None:
         f"{wall:.1f} s wall, {cpu:.1f} s CPU (target ≤ 10 s on 2 cores); load average "
         f"{load:.1f} on {os.cpu_count()} cores while measuring"
     )
-    print(f"benchmark wall time {time.perf_counter() - t_start:.0f} s")
+    total = time.perf_counter() - t_start
+    print(f"benchmark wall time {total:.0f} s")
+    figures = {
+        "methods": results,
+        "paper": PAPER,
+        "delta_t_percent_by_views": curves,
+        "speed_30_views": {"wall_s": wall, "cpu_s": cpu, "overlays": n30, "load": load},
+        "benchmark_wall_s": total,
+    }
+    config_record = {
+        "runs": runs,
+        "configs": configs,
+        "image_sets": image_sets,
+        "range_sigma_m": args.range_sigma,
+        "views": views,
+        "scans_per_view": scans,
+        "seed_base": SEED_BASE,
+    }
+    print(f"result: {write_result('bench_calibrate', figures, config_record)}")
 
 
 def print_tables(results: dict, curves: dict, sigma: float, runs: int, configs: int) -> None:

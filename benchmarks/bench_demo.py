@@ -24,6 +24,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from hybridnav.benchmarks.results import write_result
 from rich.console import Console
 from rich.table import Table
 
@@ -65,6 +66,7 @@ def main() -> None:
     for col in ("session", "stage", "wall (s)", "CPU (s)", "peak RSS (MB)", "time / real time"):
         table.add_column(col, justify="right" if "(" in col or "/" in col else "left")
     stage_wall = 0.0
+    stages: dict[str, dict[str, dict[str, float | None]]] = {}
     for session in SESSIONS:
         folder = out / session
         manifests = sorted((folder / ".manifests").glob("*.json"))
@@ -73,6 +75,10 @@ def main() -> None:
             c, d = m["cost"], m.get("data_duration_s")
             stage_wall += c["wall_s"]
             ratio = f"{c['wall_s'] / d:.3f}" if d else "–"
+            stages.setdefault(session, {})[m["stage"]] = {
+                **c,
+                "time_over_real_time": c["wall_s"] / d if d else None,
+            }
             table.add_row(
                 session,
                 m["stage"],
@@ -90,6 +96,18 @@ def main() -> None:
     rest = wall - stage_wall
     console.print(f"stages {stage_wall:.1f} s wall, simulation and start-up {rest:.1f} s")
     console.print(f"second run (datasets and every stage cached): {cached_wall:.1f} s")
+    figures = {
+        "demo_wall_s": wall,
+        "demo_cpu_s": cpu,
+        "budget_s": BUDGET_S,
+        "stages_wall_s": stage_wall,
+        "simulation_and_startup_s": rest,
+        "cached_rerun_wall_s": cached_wall,
+        "load_average_before": load,
+        "stages": stages,
+    }
+    path = write_result("bench_demo", figures, {"command": "hybridnav demo OUT"})
+    console.print(f"result: {path}")
     if not args.keep and args.out is None:
         shutil.rmtree(base, ignore_errors=True)
 

@@ -49,6 +49,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from hybridnav.benchmarks.results import write_result
 from scipy.spatial.transform import Rotation
 
 SEEDS = {"urban": 9001, "corridor": 9002}
@@ -205,7 +206,8 @@ def _fuse(
     return result
 
 
-def _row(label: str, r: dict) -> None:
+def _row(label: str, r: dict) -> dict:
+    """Print one fuse run's line and return its figures."""
     m = r["metrics"]
     ev = m.get("evaluation", {})
     f, i = ev.get("fused", {}), ev.get("imu_only", {})
@@ -220,55 +222,83 @@ def _row(label: str, r: dict) -> None:
         f"RSS {r['peak_rss_mb']:5.0f} MB  load {r['load'][0]:.1f}->{r['load'][1]:.1f}",
         flush=True,
     )
+    return {
+        "distance_m": f.get("distance_m"),
+        "ate_se3_m": f["ate_se3"]["rmse"],
+        "ate_se3_percent": f["ate_se3_percent"],
+        "ate_unaligned_m": f["ate_unaligned"]["rmse"],
+        "imu_only_ate_m": i["ate_se3"]["rmse"],
+        "imu_only_over_fused": ev["imu_only_over_fused_ate"],
+        "nees_inside_95": nees.get("fraction_inside_95"),
+        "speed_x_real_time": duration / r["wall_s"],
+        "cpu_x_real_time": duration / r["cpu_s"],
+        "peak_rss_mb": r["peak_rss_mb"],
+        "load": r["load"],
+    }
 
 
-def accuracy(root: Path, duration: float) -> None:
+def accuracy(root: Path, duration: float) -> dict:
     print("\n-- accuracy (true T_CL as --calibration) --")
+    figures = {}
     for scene, seed in SEEDS.items():
         r = _fuse(_session(root, scene, duration, seed))
-        _row(f"{scene} seed {seed}", r)
+        figures[f"{scene}_seed{seed}"] = _row(f"{scene} seed {seed}", r)
         print(
             f"   factor types used: {', '.join(r['metrics']['factor_types_used'])}; "
             f"counts {r['metrics']['factors']}; skipped {r['metrics']['skipped']}"
         )
     r = _fuse(_session(root, "urban", duration, SEEDS["urban"]), calibration=False)
-    _row("urban, nominal T_BS (no calib.)", r)
+    figures["urban_nominal_T_BS"] = _row("urban, nominal T_BS (no calib.)", r)
+    return figures
 
 
-def ablation(root: Path, duration: float) -> None:
+def ablation(root: Path, duration: float) -> dict:
     print("\n-- ablation: urban, each factor type off in turn --")
     path = _session(root, "urban", duration, SEEDS["urban"])
-    _row("all factors", _fuse(path))
+    figures: dict = {"all": _row("all factors", _fuse(path))}
     for kind in ABLATION:
         try:
-            _row(f"without {kind}", _fuse(path, {"factors": {kind: False}}))
+            figures[f"without_{kind}"] = _row(
+                f"without {kind}", _fuse(path, {"factors": {kind: False}})
+            )
         except RuntimeError as exc:
-            print(f"without {kind:26s} fails: {str(exc).strip().splitlines()[-1]}")
+            reason = str(exc).strip().splitlines()[-1]
+            figures[f"without_{kind}"] = {"failed": reason}
+            print(f"without {kind:26s} fails: {reason}")
+    return figures
 
 
-def growth(root: Path, quick: bool) -> None:
+def growth(root: Path, quick: bool) -> dict:
     print("\n-- growth: prefixes of one long session (image scale 0.5) --")
     minutes = (0.25, 0.5) if quick else GROWTH_MINUTES
     path = _session(root, "urban", 60.0 * max(minutes), GROWTH_SEED, 0.5)
     base = None
+    figures = {}
     for m in minutes:
         r = _fuse(path, {"max_duration_s": 60.0 * m})
         per_min = r["wall_s"] / (r["metrics"]["duration_s"] / 60.0)
         base = per_min if base is None else base
+        figures[f"{m:g}_min"] = {
+            "wall_s": r["wall_s"],
+            "wall_s_per_data_minute": per_min,
+            "peak_rss_mb": r["peak_rss_mb"],
+        }
         print(
             f"{m:5g} min: wall {r['wall_s']:6.1f} s  {per_min:5.2f} s per minute of data "
             f"({100 * (per_min / base - 1):+5.1f} % vs 1 min)  peak RSS {r['peak_rss_mb']:5.0f} MB"
             f"  load {r['load'][0]:.1f}->{r['load'][1]:.1f}",
             flush=True,
         )
+    return figures
 
 
-def kitti() -> None:
+def kitti() -> dict:
     from hybridnav.stages.fuse.kitti_run import KITTI_CONFIG, fuse_kitti, with_outage
 
     print("\n-- KITTI (gtsam data): IMU + every 10th GPS fix --")
     t0 = time.perf_counter()
     _, m = fuse_kitti()
+    figures = {"rmse_unused_m": m["rmse_unused_m"], "max_unused_m": m["max_unused_m"]}
     print(
         f"RMSE on the {m['fixes'] - m['used']} unused fixes: {m['rmse_unused_m']:.3f} m "
         f"(max {m['max_unused_m']:.2f} m; GTSAM's example: 0.81 m)  "
@@ -280,9 +310,11 @@ def kitti() -> None:
         f"30 s GPS outage from 200 s: max error {o['max_error_m']:.2f} m, RMSE {o['rmse_m']:.2f} m"
         f" over its {o['fixes']} fixes (smoothed: both ends of the outage constrain it)"
     )
+    figures["outage_30s"] = {"max_error_m": o["max_error_m"], "rmse_m": o["rmse_m"]}
+    return figures
 
 
-def backpack() -> None:
+def backpack() -> dict:
     from hybridnav.datasets.open import open_dataset
     from hybridnav.datasets.topics import BagOptions
     from hybridnav.pipeline.stage import StageContext
@@ -291,9 +323,10 @@ def backpack() -> None:
 
     folder = REAL / "cartographer-backpack-2d"
     print("\n-- cartographer backpack bags (IMU + horizontal laser) --")
+    figures: dict = {}
     if not folder.is_dir():
         print(f"skipped: {folder.resolve()} not found")
-        return
+        return figures
     for bag in ("b0-tiny.bag", "b0-short.bag"):
         ds = open_dataset(folder / bag, BagOptions(extrinsics=folder / "backpack_2d.urdf"))
         with tempfile.TemporaryDirectory() as tmp:
@@ -305,7 +338,13 @@ def backpack() -> None:
         sm = m["scan_matching"]
         if not sm["matches"]:
             print(f"{bag}: no scan match accepted; skipped: {m['skip_reasons']}")
+            figures[bag] = {"matches": 0}
             continue
+        figures[bag] = {
+            "matches": sm["matches"],
+            "residual_planar_translation_m": sm["residual_planar_translation_m"],
+            "residual_yaw_deg": sm["residual_yaw_deg"],
+        }
         print(
             f"{bag}: factors {m['factor_types_used']}, {sm['matches']} matches, ICP fitness "
             f"median {sm['icp_fitness']['median']:.2f}, point-to-plane RMSE median "
@@ -315,16 +354,22 @@ def backpack() -> None:
             f"{100 * sm['residual_planar_translation_m']['p95']:.1f} cm / "
             f"{sm['residual_yaw_deg']['p95']:.2f}° p95"
         )
+    return figures
 
 
-def ground(root: Path) -> None:
+def ground(root: Path) -> dict:
     """Ground factors on and off on 60 s sessions with a vertical laser (true T_CL)."""
     print("\n-- ground factors: 60 s sessions with the demo's options, without -> with --")
+    figures = {}
     for scene, seed in GROUND_SESSIONS:
         path = _demo_like_session(root, scene, seed)
         rows = [_fuse(path, {"factors": {"ground": g}}, with_map=True) for g in (False, True)]
         ev = [r["metrics"]["evaluation"]["fused"] for r in rows]
         mp = [r["metrics"]["map"] for r in rows]
+        figures[f"{scene}_seed{seed}"] = {
+            label: {"ate_se3_m": e["ate_se3"]["rmse"], "final_error_m": e["final_error_m"], **p}
+            for label, e, p in zip(("without", "with"), ev, mp, strict=True)
+        }
         print(
             f"{scene} seed {seed:<4d} ATE {100 * ev[0]['ate_se3']['rmse']:5.2f} -> "
             f"{100 * ev[1]['ate_se3']['rmse']:5.2f} cm  final {ev[0]['final_error_m']:.3f} -> "
@@ -336,11 +381,13 @@ def ground(root: Path) -> None:
             f"{rows[1]['metrics']['factors']['ground']}",
             flush=True,
         )
+    return figures
 
 
-def seeds(root: Path) -> None:
+def seeds(root: Path) -> dict:
     """The demo's scenario over seeds and two IMU grades (true T_CL, map uncoloured)."""
     print("\n-- the demo's scenario over urban seeds 1-7, per IMU grade (true T_CL) --")
+    figures: dict = {}
     for grade in SCENARIO_IMU_GRADES:
         maps = []
         for seed in SCENARIO_SEEDS:
@@ -348,6 +395,7 @@ def seeds(root: Path) -> None:
             r = _fuse(path, with_map=True)
             mp = r["metrics"]["map"]
             maps.append(mp["map_mean_m"])
+            figures.setdefault(grade, {})[f"seed{seed}"] = mp
             print(
                 f"{grade:9s} seed {seed}  map {1000 * mp['map_mean_m']:5.1f} mm (aligned "
                 f"{1000 * mp['map_aligned_mean_m']:4.1f})  height max "
@@ -360,6 +408,8 @@ def seeds(root: Path) -> None:
             f"{sum(m <= 0.015 for m in maps)} of {len(maps)} within 15 mm",
             flush=True,
         )
+        figures[grade]["map_median_m"] = float(np.median(maps))
+    return figures
 
 
 def main() -> int:
@@ -379,20 +429,19 @@ def main() -> int:
         "(shared with other work: times are upper bounds)"
     )
     parts = args.only.split(",")
-    if "kitti" in parts:
-        kitti()
-    if "backpack" in parts:
-        backpack()
-    if "accuracy" in parts:
-        accuracy(args.sessions, duration)
-    if "ablation" in parts:
-        ablation(args.sessions, duration)
-    if "growth" in parts:
-        growth(args.sessions, args.quick)
-    if "ground" in parts:
-        ground(args.sessions)
-    if "seeds" in parts:
-        seeds(args.sessions)
+    runs = {
+        "kitti": kitti,
+        "backpack": backpack,
+        "accuracy": lambda: accuracy(args.sessions, duration),
+        "ablation": lambda: ablation(args.sessions, duration),
+        "growth": lambda: growth(args.sessions, args.quick),
+        "ground": lambda: ground(args.sessions),
+        "seeds": lambda: seeds(args.sessions),
+    }
+    figures = {part: run() for part, run in runs.items() if part in parts}
+    name = "bench_fuse_quick" if args.quick else "bench_fuse"
+    config = {"quick": args.quick, "only": sorted(figures), "duration_s": duration, **SEEDS}
+    print(f"result: {write_result(name, figures, config)}")
     return 0
 
 
