@@ -6,7 +6,8 @@ Runs the installed ``hybridnav demo`` in a fresh folder (as a user's first comma
 measures its wall time and the CPU time of it and all its child processes, then
 prints the cost the runner recorded for every stage of both sessions (wall, CPU,
 peak memory, time over real time), the time left to simulation and start-up, and
-the wall time of a second demo run on the same folder (everything cached).  The
+the wall time of a second demo run on the same folder (everything cached), and
+writes them with the demo's printed key figures to ``benchmarks/results/bench_demo.json``.  The
 budget is 3 minutes on 2 cores; the machine's load average is printed beside it,
 since wall time grows with other work on the machine and CPU time does not.
 """
@@ -25,6 +26,7 @@ import time
 from pathlib import Path
 
 from hybridnav.benchmarks.results import write_result
+from hybridnav.pipeline.cli_demo import key_figures
 from rich.console import Console
 from rich.table import Table
 
@@ -96,7 +98,9 @@ def main() -> None:
     rest = wall - stage_wall
     console.print(f"stages {stage_wall:.1f} s wall, simulation and start-up {rest:.1f} s")
     console.print(f"second run (datasets and every stage cached): {cached_wall:.1f} s")
+    metrics = [json.loads((out / s / "metrics.json").read_text()) for s in SESSIONS]
     figures = {
+        "key_figures": {label: value for label, value, _ in key_figures(*metrics)},
         "demo_wall_s": wall,
         "demo_cpu_s": cpu,
         "budget_s": BUDGET_S,
