@@ -3,7 +3,7 @@
 Each stage writes its own ``<stage>_metrics.json``; this module merges them with
 ``inspect.json``, the cost recorded in every manifest and the report's own
 evaluations (trajectory accuracy with evo, calibration errors against the truth)
-into one plain-JSON document (INTERFACES: ``dataset``, ``inspect``,
+into one plain-JSON document (docs/interfaces.md: ``dataset``, ``inspect``,
 ``calibration``, ``fusion``, ``map``, ``cost``; plus ``trajectory``, the
 evaluation the report's figures show).
 """

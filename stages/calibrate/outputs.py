@@ -149,7 +149,7 @@ def stand_poses_csv(run: CalibrationRun) -> str:
 
 
 def write_json(path: Path, data: dict[str, Any]) -> None:
-    """JSON with NaN and infinities turned into null (INTERFACES: no NaN in metrics)."""
+    """JSON with NaN and infinities turned into null (docs/interfaces.md: no NaN in metrics)."""
     write_text(path, json.dumps(_clean(to_plain(data)), indent=2, sort_keys=False) + "\n")
 
 

@@ -1,7 +1,7 @@
 """Calibration views: camera frames with their scans, and what the stand looks like in each.
 
 A view is one camera frame; its scans are those nearest in time to it, if
-within half the smallest gap between frames (INTERFACES.md).  Each view is
+within half the smallest gap between frames (docs/interfaces.md).  Each view is
 looked at twice, separately: the image gives the target (rings or corners
 and the stand's pose), the averaged scans give the line segments.  The laser
 feature points are then searched with what the image says (``Placement``),

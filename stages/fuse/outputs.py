@@ -5,7 +5,7 @@ TUM RGB-D tools read; quaternions are converted in ``datasets.geometry`` only.
 Times are written with nanosecond digits so that the int-ns timestamps of the
 dataset survive the round trip.  ``trajectory_fused_cov.csv`` holds, per
 keyframe, the 6×6 marginal covariance of ``T_W_B`` in GTSAM's Pose3 tangent
-(rotation then translation, body frame), row major, as INTERFACES.md agrees.
+(rotation then translation, body frame), row major, as docs/interfaces.md states.
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 ``run`` gathers the estimator's inputs from the dataset — the IMU stream and
 its noise model, gravity, GNSS fixes when the dataset has them, the camera
 and the first laser with their extrinsics — runs the estimator with the
-hybrid front end, and writes the outputs of INTERFACES.md into the stage's
+hybrid front end, and writes the outputs of docs/interfaces.md into the stage's
 work folder.  ``T_C_L`` comes from ``--calibration`` (``T_B_L = T_B_C · T_C_L``);
 without one, scan0's ``T_BS`` is used (for a simulated session: the
 drawing's nominal mounting, not the truth) and a note says so.

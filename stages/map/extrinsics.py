@@ -2,7 +2,7 @@
 
 The fuse stage places the calibrated laser by ``T_B_L = T_B_C · T_CL`` when a
 ``calibration.yaml`` is given and falls back to the ``sensor.yaml`` ``T_BS``
-(INTERFACES, simulated rig); the map and the rerun recording must place it the
+(docs/interfaces.md, "Laser placement"); the map and the rerun recording must place it the
 same way, or the map would not be the cloud the trajectory was estimated with.
 """
 

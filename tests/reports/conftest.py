@@ -1,7 +1,7 @@
 """Hand-made stage outputs of one small navigation run, and helpers to check a report.
 
 The report is built here from files written the way each stage writes them
-(SPEC section 6, INTERFACES), without running any other stage, so that the
+(SPEC section 6, docs/interfaces.md), without running any other stage, so that the
 report's own logic is tested alone; the demo tests cover the real chain.
 """
 
