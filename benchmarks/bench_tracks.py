@@ -16,7 +16,7 @@ chunks with fewer than ``min_track_views`` views or under ``min_smart_baseline_m
 camera baseline are left out, as the stage does.  Each chunk's point is triangulated
 with the true poses (GTSAM's ``triangulatePoint3``), and every view is compared with its
 projection.  The figures are what the camera factors are given, their noise and their
-outliers; the README's "camera bearings weighted at 7 px" quotes them (that σ is set by
+outliers; docs/decisions/017-camera-bearings-7px-smart-outliers-24px.md quotes them (that σ is set by
 the 19 sessions, not by these).
 """
 

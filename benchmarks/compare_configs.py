@@ -1,4 +1,4 @@
-"""A/B of fuse configurations over the 19 simulated sessions the README's decisions cite.
+"""A/B of fuse configurations over the 19 simulated sessions the decision records cite.
 
 Usage: ``.venv/bin/python -m hybridnav.benchmarks.compare_configs [--sessions DIR]
 [--only NAME,...] CONFIG [CONFIG ...]``, each ``CONFIG`` a JSON ``fuse:`` override
@@ -6,9 +6,8 @@ Usage: ``.venv/bin/python -m hybridnav.benchmarks.compare_configs [--sessions DI
 takes other ``scene:seed:kind`` names too (``urban:5:map,urban:6:map``: the rest of
 ``bench_fuse --only seeds``).
 
-A decision made on one session follows its draw (README, Fusion, "The demo's
-scenario on other draws"), so a change is judged on all of these, fused with the true
-``T_CL``:
+A decision made on one session follows its draw (docs/decisions/023-*), so a change
+is judged on all of these, fused with the true ``T_CL``:
 
 * ``urban:1,2,3,4,7`` and ``corridor:5,8``: 60 s sessions with the demo's simulation
   options (both lasers), fused and mapped (uncoloured): their map's mean distance to
@@ -18,7 +17,7 @@ scenario on other draws"), so a change is judged on all of these, fused with the
 
 Per session and configuration it prints the ATE after SE(3) alignment, the unaligned ATE,
 the final error, the share of keyframes inside the 95 % NEES bound, the map (unaligned and
-aligned) and the speed; then per configuration the README's summary: the sums of ATE /
+aligned) and the speed; then per configuration the records' summary: the sums of ATE /
 unaligned ATE / the seven maps (mm) and the lowest NEES share.  Sessions are simulated on
 first use into ``--sessions`` and reused (``bench_fuse``'s cache, the same folder names).
 """

@@ -5,7 +5,7 @@ Opening a dataset reads only the small files (``dataset.yaml``, every
 records are read as they are streamed: CSVs block by block, ``ranges.npy``
 memory-mapped, images decoded on demand.  Inputs are never modified.
 
-What is an error and what is a counted skip (README, section ``formats``):
+What is an error and what is a counted skip (docs/formats.md, "Error or skip"):
 a malformed ``dataset.yaml``/``sensor.yaml``/``data.csv``/``ranges.npy`` is
 an error, because nothing after it can be trusted; a NaN or infinite IMU
 sample and a missing, empty or truncated image file are skips, because

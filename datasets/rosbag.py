@@ -10,7 +10,7 @@ A range at or beyond ``range_max`` is no return: REP 117 drivers write +inf,
 older ones ``range_max`` itself (the backpack bags hold thousands of exactly
 60.0 m), so unlike the native layout the upper limit is exclusive here.
 
-What is skipped and what is an error (README, section ``formats``): a bag
+What is skipped and what is an error (docs/formats.md, "Error or skip"): a bag
 that cannot be opened or stops mid-way (truncated), a requested topic that
 is missing, and an unsupported image encoding are errors; a message whose
 stamp is not after the previous one, a NaN/inf IMU sample, a scan with a

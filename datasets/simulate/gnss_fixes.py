@@ -1,7 +1,7 @@
 """Simulated GNSS position fixes with outages, and their native folder ``gnss0/``.
 
 SPEC §4 has no GNSS sensor, so the navigation simulator defines one in the
-style of the others (documented in the README, section ``simulator``):
+style of the others (documented in docs/simulator.md):
 
 * ``gnss0/sensor.yaml``: ``sensor_type: gnss``, ``rate_hz``, ``sigma_m`` (one-sigma
   noise per axis), ``frame: W`` and ``T_BS`` (the antenna on the body; the

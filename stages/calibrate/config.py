@@ -68,14 +68,16 @@ class LaserSettings(_Section):
     edge_model: Literal["beam_centre", "mixed_fraction"] = "mixed_fraction"
     """How an edge's bearing is read from the mixed returns at a jump (``edges.py``):
     the centre of the mixed beam (unbiased, σ = footprint/√12) or the range-weighted
-    fraction of the footprint on the plate (sub-beam, biased by unequal reflectances)."""
+    fraction of the footprint on the plate (sub-beam, biased by unequal reflectances, but
+    the biases of a view's edges largely cancel;
+    docs/decisions/005-edge-model-mixed-fraction.md)."""
     beam_footprint: float = Field(1.0, gt=0.0)
     """Width of a beam's footprint in angle increments; the edge model assumes a uniform
     energy profile over it when it reads an edge position from a mixed return."""
     edge_model_sigma: float = Field(0.2, ge=0.0)
     """Model error of a mixed-fraction edge position, in angle increments: the beam's energy
-    profile and, mostly, unequal reflectances of the two surfaces (measured on the simulator:
-    biases of 0.1–0.17 increments with a spread of up to 0.25)."""
+    profile and, mostly, unequal reflectances of the two surfaces (on the simulator, biases of
+    0.1–0.17 increments; docs/decisions/005-edge-model-mixed-fraction.md)."""
     max_sensor_offset_m: float = Field(0.6, gt=0.0)
     """Without a nominal ``T_BS``, a plate segment's distance from the laser may differ from
     the plate's distance from the camera by at most this much."""
@@ -117,7 +119,8 @@ class CalibrateConfig(_Section):
 
     method: Method | Literal["all"] = "all"
     """``paper``, ``hoang``, ``checkerboard``, ``joint`` or ``all`` (every method that applies
-    to the session's stand); ``calibration.yaml`` holds the joint result when it ran."""
+    to the session's stand); ``calibration.yaml`` holds the joint result when it ran
+    (docs/decisions/006-joint-refinement-is-the-reported-estimate.md)."""
     camera: str = "cam0"
     """Camera of the hybrid sensor."""
     laser: str = "scan0"
@@ -129,10 +132,12 @@ class CalibrateConfig(_Section):
     rejected as an outlier and the estimate is recomputed."""
     alpha_ambiguity: float = Field(3.0, gt=1.0)
     """Paper eq. 5: a view whose two roots of α fit the consensus ``T_CL`` within this
-    factor of each other (and differ by more than the noise) is reported ambiguous."""
+    factor of each other (and differ by more than the noise) is reported ambiguous and not
+    used (docs/decisions/003-alpha-root-chosen-by-one-T_CL.md)."""
     paper_p34: Literal["along_line", "euclidean"] = "along_line"
     """Paper eq. 2: p34 measured along the laser line (default; the plates' step d is not
-    part of the square's flat geometry) or literally as ‖p3 − p4‖ (eq. 1)."""
+    part of the square's flat geometry) or literally as ‖p3 − p4‖ (eq. 1), which biases p_B3
+    by centimetres (docs/decisions/002-paper-p34-along-the-laser-line.md)."""
     use_nominal: bool = True
     """Use the laser's nominal ``T_BS`` (when present) to pick the laser segments and the
     root of α; never as the answer."""

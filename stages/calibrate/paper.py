@@ -8,7 +8,7 @@ homography H (eq. 8) and become bearings (eq. 9).  ``T_CL`` is then the pose
 of the laser plane that best projects every laser point of every view onto
 its image point: planar PnP (IPPE) refined by reprojection least squares.
 
-Interpretations (README "calibration"): eq. 4's second line is the distance
+Interpretations (docs/calibration.md): eq. 4's second line is the distance
 from D (p_D4, with p_D3 = √2·b − p_B3) and eq. 7's left side is p4, as the
 paper's slips are fixed; p34 is measured along the laser line by default
 (the plates' step d is not part of the square's flat geometry that eq. 2–7

@@ -40,7 +40,8 @@ class FactorSwitches(_Section):
     facades: bool = True
     """The facades beside the body as both lasers cut them: the vertical laser's line lies
     in the wall the horizontal laser's line runs along, which measures the roll
-    (``facades.py``; needs the vertical laser of ``ground``)."""
+    (``facades.py``; needs the vertical laser of ``ground``).  See
+    docs/decisions/021-facade-factors-for-the-roll.md."""
 
 
 class ImuSettings(_Section):
@@ -133,20 +134,15 @@ class HybridSettings(_Section):
 
     bearing_sigma_px: float = Field(7.0, gt=0.0)
     """Feature position sigma in pixels (turned into radians with the focal length).  Not
-    the tracker's noise (about 1 px RMS against the truth, 0.2 px for most features): the
-    weight of the camera against the IMU in the one direction nothing else holds on a
-    straight drive, the tilt that the IMU trades against its accelerometer bias.  On the
-    noise-free demo session the camera's factors moved the height 52 mm where without
-    them it stayed within 6 mm.  On 19 simulated sessions 7 px against 3 px (with
-    ``smart_outlier_px`` kept at 24 px) gave ATE 444 against 465 mm summed and the seven
-    60 s maps 120 against 133 mm; 2 px had left the 5-minute corridor session
-    overconfident in yaw (README, Fusion)."""
+    the tracker's noise (about 1 px RMS): the weight of the camera against the IMU in the
+    one direction nothing else holds on a straight drive, the tilt, which a too-confident
+    camera turns into a slope of the trajectory.  See
+    docs/decisions/017-camera-bearings-7px-smart-outliers-24px.md."""
     smart_outlier_px: float = Field(24.0, gt=0.0)
     """A camera-only track whose triangulated point misses one of its views by more than
     this adds nothing (GTSAM's dynamic outlier rejection of the smart factor).  In pixels,
-    not in ``bearing_sigma_px``: it was eight of those (24 px at 3 px), and at 7 px
-    (56 px) the 5-minute urban session without scan matching went 0.42 → 4.2 m with 57 %
-    of its poses inside the 95 % NEES bound; with 24 px it is 0.69 m and 100 %."""
+    not in ``bearing_sigma_px``, so that a looser feature sigma does not let gross misses
+    in.  See docs/decisions/017-camera-bearings-7px-smart-outliers-24px.md."""
     range_sigma_m: float | None = Field(None, gt=0.0)
     """Range noise; ``None`` = the laser's ``range_sigma`` times ``range_sigma_scale``."""
     range_sigma_scale: float = Field(2.0, gt=0.0)
@@ -154,10 +150,8 @@ class HybridSettings(_Section):
     line_tolerance_px: float = Field(0.75, gt=0.0)
     """A feature closer than this to the projected laser line gets a laser range.  A
     feature off the line looks at a point off the laser plane, whose range differs from
-    the laser's by an amount the range σ does not model (it depends on the surface
-    across the line, which a 2D laser does not see); 0.75 px instead of 1.5 px kept about
-    half the hybrid measurements and lowered the ATE on every benchmark session tried
-    (README, Fusion)."""
+    the laser's by an amount the range σ does not model.  See
+    docs/decisions/016-feature-noise-and-line-tolerance.md."""
     max_range_jump_m: float = Field(0.2, gt=0.0)
     """No range across a depth discontinuity: neighbouring beams must differ less than this."""
     huber_k: float = Field(1.345, gt=0.0)
@@ -199,60 +193,45 @@ class ScanMatchSettings(_Section):
     max_correspondence_m: tuple[PositiveFloat, ...] = Field((0.2, 0.5), min_length=1)
     """ICP correspondence distances, tried in turn from the predicted motion until a match
     is accepted.  Fine first: the IMU predicts 0.5 s of motion to about a centimetre, and
-    a wide gate pairs points across edges and lets ICP slide along a street onto an alias
-    (demo session: along-street error 60 mm RMS per match at 0.5 m, up to 0.5 m from a
-    4 mm prediction; 18 mm at 0.2 m).  The wide gate is the fallback for a poor prediction."""
+    a wide gate pairs points across edges and lets ICP slide along a street onto an alias.
+    The wide gate is the fallback for a poor prediction.  See
+    docs/decisions/010-icp-gate-0.2m-then-0.5m.md."""
     prediction_gate_chi2: float | None = Field(9.21, gt=0.0)
     """A match whose horizontal correction of the IMU-predicted motion has a squared
     Mahalanobis distance above this is refused as a slide onto an alias along a street
     (``scanmatch.prediction_chi2``: ICP's covariance plus the previous keyframe's velocity
-    covariance over the interval; None: no gate).  9.21 is χ²(2) at 99 %.  Checked against
-    the truth: on the 5-minute urban benchmark session it refused 12 of about 590 matches,
-    each 49–295 mm off where the prediction was 3–17 mm off, and on the demo session one
-    (123 mm off, prediction 10 mm); it let one 104 mm miss through there (d² 9.1).  The
-    velocity covariance grows when matches are refused, so the gate widens where the
-    prediction is poor: the real backpack bags keep every match, where a fixed 5 cm limit
-    had refused all of one bag's."""
+    covariance over the interval; None: no gate).  9.21 is χ²(2) at 99 %.  The velocity
+    covariance grows when matches are refused, so the gate widens where the prediction is
+    poor.  See docs/decisions/011-prediction-gate-on-every-scan-match.md."""
     max_iterations: int = Field(30, ge=1)
     """ICP iterations."""
     robust_kernel_m: PositiveFloat | None = 0.01
     """Scale of a Cauchy kernel on ICP's point-to-plane residuals, in a second ICP from
     the least-squares match (None: least squares only); the same weights enter the
     information.  A pair more than a few centimetres off is a point matched to the wrong
-    surface (one side of a recess seen from one scan only, a post's far face), and in
-    least squares these pull the match along the street at speed (noise-free demo
-    session, from the true motion: −4.7 mm along and +0.085 mrad in yaw per 4–6 m step,
-    every step the same sign; refined: −2.0 mm, +0.002 mrad).  Least squares first,
-    because its basin is wider: from a prediction 2 cm off, the kernel alone stopped
-    17 mm short on a ray-cast street.  0.01 is the laser's range σ; 19 simulated
-    sessions' ATE 906 → 772 mm (README)."""
+    surface, and in least squares these pull the match along the street at speed.  Least
+    squares runs first, because its basin is wider.  0.01 is the laser's range σ.  See
+    docs/decisions/012-cauchy-icp-and-yaw-weighting.md."""
     min_fitness: float = Field(0.4, gt=0.0, le=1.0)
     """Fraction of points with a correspondence below which the match is rejected.  At
-    8–10 m/s on the demo's long street a scan shares 35–50 % of its points with the
-    previous one even at the true motion (whole sectors find nothing within 0.2 m); a
-    refused match leaves the heading to the gyro.  19 simulated sessions (README): ATE
-    480 → 460 mm and the seven maps 143 → 132 mm with 0.4 instead of 0.5; 0.35 and 0.3
-    gave ATE 452 and 446 mm but maps 137 and 145 mm."""
+    speed a scan can share under half its points with the previous one even at the true
+    motion, and a refused match leaves the heading to the gyro; a slide onto an alias is
+    the prediction gate's to refuse.  See docs/decisions/014-icp-min-fitness-0.4.md."""
     min_points: int = Field(50, ge=10)
     """Scans with fewer valid points are not matched."""
     information_scale: float = Field(0.1, gt=0.0)
     """Scales the ICP Hessian's translation part; < 1 admits that neighbouring residuals
     are correlated."""
     yaw_information_scale: float = Field(0.3, gt=0.0)
-    """The same for its yaw part.  On the demo session (robust kernel, from the true
-    motion) the matches then claim 0.15–0.22 mrad in yaw, with the floor, against
-    0.09–0.16 found; with 0.1 the Hessian alone claimed 0.19–0.33, and the gyro
-    (0.12 mrad per 0.5 s) set the heading.  The 7 mapped sessions' unaligned maps sum
-    to 214 → 173 mm with 0.3 (README)."""
+    """The same for its yaw part, larger because the matches' yaw is better than their
+    along-street translation: with it their claimed yaw σ is close to the error found
+    against the truth.  See docs/decisions/012-cauchy-icp-and-yaw-weighting.md."""
     min_sigma_m: float = Field(0.01, ge=0.0)
     """Sigma added to the ICP translation (scan-to-scan sampling error the Hessian misses)."""
     min_sigma_rad: float = Field(0.0001, ge=0.0)
-    """Sigma added to the ICP yaw.  With the robust kernel the demo's matches are
-    0.09 mrad RMS off in yaw at rest and 0.12–0.16 mrad at speed (against the truth).
-    With 0.3 mrad here the gyro outweighed them: in the first 2.5 s at rest the fused
-    heading turned 0.5 mrad where the matches held it to 0.03.  0.1 mrad: 19 sessions'
-    ATE 772 → 696 mm and unaligned ATE 2804 → 2363 mm (0.05 and 0: the same within
-    their spread; README)."""
+    """Sigma added to the ICP yaw: below the gyro's share over a keyframe interval, so
+    that the matches, not the gyro, hold the heading where they see it.  See
+    docs/decisions/012-cauchy-icp-and-yaw-weighting.md."""
     out_of_plane_sigma: float = Field(1.0, gt=0.0)
     """Sigma (rad, m) given to the roll, pitch and height a planar scan cannot see."""
     huber_k: float = Field(1.345, gt=0.0)
@@ -262,9 +241,11 @@ class ScanMatchSettings(_Section):
     the previous one, while ICP accepts them and they lie within ``max_older_m``, each
     match started from the chain of consecutive matches in between (``frontend.py``).
     Along a street few surfaces face the motion, and a chain of consecutive matches adds
-    up their along-street errors; a match across the chain does not."""
+    up their along-street errors; a match across the chain does not.  See
+    docs/decisions/013-matches-to-older-keyframes.md."""
     max_older_m: float = Field(12.0, gt=0.0)
-    """Older scans farther than this (by the chain of matches) are not matched."""
+    """Older scans farther than this (by the chain of matches) are not matched: the error
+    of one match grows with its baseline (docs/decisions/013-matches-to-older-keyframes.md)."""
 
 
 class GroundSettings(_Section):
@@ -295,9 +276,13 @@ class GroundSettings(_Section):
     max_tilt_deg: float = Field(10.0, gt=0.0)
     """A line tilted more than this from the horizontal is not ground (a ramp, a wall)."""
     plane_length_m: float = Field(100.0, gt=0.0)
-    """Travel over which one plane landmark serves."""
+    """Travel over which one plane landmark serves: long enough that the slope along the
+    road is held, short enough to follow real grades
+    (docs/decisions/020-ground-planes-every-100m.md)."""
     slope_sigma_rad: float = Field(0.05, gt=0.0)
-    """Prior sigma of a plane's normal around the vertical (5 % grades are common)."""
+    """Prior sigma of a plane's normal around the vertical (5 % grades are common).  A
+    tight prior would hold the tilt on flat sites but bend a road with a grade flat
+    (docs/decisions/023-unobserved-tilt-and-heading.md)."""
     min_sigma_m: float = Field(0.005, gt=0.0)
     """Floor of the height sigma: the ground is not a mathematical plane over a plane's
     ``plane_length_m``."""
@@ -324,7 +309,9 @@ class FacadeSettings(_Section):
     min_points: int = Field(30, ge=5)
     """A line needs this many inliers."""
     min_span_m: float = Field(3.0, gt=0.0)
-    """...spread over at least this length."""
+    """...spread over at least this length: 3 m suits street facades; an indoor rig, whose
+    walls above the vertical laser are shorter, should lower it
+    (docs/decisions/021-facade-factors-for-the-roll.md)."""
     wall_radius_m: float = Field(4.0, gt=0.0)
     """The horizontal laser's points within this (seen from above) of the vertical cut."""
     max_plane_tilt_deg: float = Field(30.0, gt=0.0, lt=90.0)
@@ -346,10 +333,10 @@ class SolverSettings(_Section):
     (iSAM2 over the last this many seconds; older keyframes are marginalised, and once
     the session is over a Rauch–Tung–Striebel pass smooths them back from the final
     window, ``backward.py``): memory and time per keyframe stay bounded however long the
-    session.  ``null``: iSAM2 over the whole session (memory
-    and update time grow with it).  ``batch`` and ``both`` always run full iSAM2, as the
-    batch solve needs the whole graph anyway.  Must exceed ``max_track_views`` keyframes
-    (a track's views become factors only when it ends)."""
+    session (docs/decisions/008-fixed-lag-20s-with-backward-pass.md).  ``null``: iSAM2
+    over the whole session (memory and update time grow with it).  ``batch`` and ``both``
+    always run full iSAM2, as the batch solve needs the whole graph anyway.  Must exceed
+    ``max_track_views`` keyframes (a track's views become factors only when it ends)."""
     update_every: int = Field(2, ge=1)
     """Update the incremental solver every this many keyframes (in between, the front end
     predicts from the IMU alone): fewer, larger updates cost less."""
@@ -359,9 +346,8 @@ class SolverSettings(_Section):
     """iSAM2 relinearises every this many updates."""
     factorization: Literal["QR", "CHOLESKY"] = "QR"
     """Linear factorisation of iSAM2 and LM.  QR is the default because GTSAM 4.3 declares
-    poorly conditioned graphs "indeterminate" under CHOLESKY: the IMU bias random walk makes
-    bias-to-bias information ~1e9 beside pose information ~1e4, and CHOLESKY gave up on every
-    5-minute simulated session tried (as GTSAM's own KITTI example does); QR never did."""
+    these poorly conditioned graphs (bias information ~1e9 beside pose information ~1e4)
+    "indeterminate" under CHOLESKY (docs/decisions/007-qr-factorisation.md)."""
     max_iterations: int = Field(100, ge=1)
     """Levenberg–Marquardt iterations."""
     final_updates: int = Field(3, ge=0)

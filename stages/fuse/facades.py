@@ -15,7 +15,7 @@ keeps a line of a wall in it, so ``e`` measures one direction: the rotation abou
 facade's own horizontal line, the roll beside a street.  The sigma is the line fit's
 (``σ/(√N·s)``) with a floor (``min_sigma_rad``: real walls are vertical to a few mrad).
 
-Measured with the true poses on a simulated urban session (README, Fusion): 0.47–0.58
+Measured with the true poses on a simulated urban session (docs/decisions/021-*): 0.47–0.58
 mrad per facade and keyframe, −0.11 to −0.14 mrad mean.
 """
 

@@ -175,7 +175,7 @@ def match_scans(
 
     ``least_squares_first=False`` is for an ``init`` made of refined matches (the chain
     to an older keyframe's scan): its basin is not needed there, and the Cauchy ICP runs
-    alone at the finest gate (19 simulated sessions: the same accuracy, README)."""
+    alone at the finest gate (19 simulated sessions: the same accuracy, docs/decisions/015-*)."""
     if min(target.raw_points, source.raw_points) < settings.min_points:
         return "too few laser points"
     if min(target.points.shape[0], source.points.shape[0]) < settings.min_points:

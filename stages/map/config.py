@@ -33,7 +33,7 @@ class MapConfig(BaseModel):
     """Returns whose segment to a neighbouring beam's point lies within this angle of the
     beam are dropped as veiling points (mixed returns across a depth edge, and surfaces
     grazed below it): ROS ``laser_filters``' ``ScanShadowsFilter`` test and its usual
-    10°.  0 keeps every return."""
+    10°.  0 keeps every return.  See docs/decisions/025-map-veiling-filter.md."""
     veil_neighbors: int = Field(1, ge=1)
     """Beams on each side the veiling test compares with."""
     color: bool = True
