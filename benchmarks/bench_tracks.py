@@ -16,7 +16,7 @@ chunks with fewer than ``min_track_views`` views or under ``min_smart_baseline_m
 camera baseline are left out, as the stage does.  Each chunk's point is triangulated
 with the true poses (GTSAM's ``triangulatePoint3``), and every view is compared with its
 projection.  The figures are what the camera factors are given, their noise and their
-outliers; docs/decisions/017-camera-bearings-7px-smart-outliers-24px.md quotes them (that σ is set by
+outliers; docs/decisions/017-* (camera bearings at 7 px) quotes them (that σ is set by
 the 19 sessions, not by these).
 """
 
@@ -28,6 +28,7 @@ from pathlib import Path
 import gtsam
 import numpy as np
 import open3d as o3d
+from hybridnav.benchmarks.bench_fuse import _demo_like_session
 from hybridnav.datasets.dataset import Dataset
 from hybridnav.datasets.native import open_native
 from hybridnav.datasets.simulate.raycast import cast
@@ -35,8 +36,6 @@ from hybridnav.stages.fuse.config import FuseConfig
 from hybridnav.stages.fuse.tracks import FeatureTracker
 from rich.console import Console
 from rich.table import Table
-
-from hybridnav.benchmarks.bench_fuse import _demo_like_session
 
 OUTLIER_PX = (1.0, 3.0, 10.0)
 
