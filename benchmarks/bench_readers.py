@@ -29,6 +29,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from hybridnav.benchmarks.results import write_result
 from hybridnav.datasets.bag_writer import export_bag
 from hybridnav.datasets.dataset import Dataset
 from hybridnav.datasets.layout import DatasetInfo
@@ -92,8 +93,9 @@ def time_read(ds: Dataset, merged: bool) -> tuple[int, float]:
     return n, time.perf_counter() - t
 
 
-def measure(label: str, path: Path, opener, rows: list[tuple[str, ...]]) -> None:
-    """One table row: size, records, throughput merged and in one pass, and ``cat``."""
+def measure(label: str, path: Path, opener, rows: list[tuple[str, ...]]) -> dict[str, float]:
+    """One table row: size, records, throughput merged and in one pass, and ``cat``;
+    returns the same figures as numbers."""
     files = data_files(path)
     size_mb = sum(f.stat().st_size for f in files) / 1e6
     time_cat(files, repeats=1)
@@ -105,6 +107,16 @@ def measure(label: str, path: Path, opener, rows: list[tuple[str, ...]]) -> None
          f"{n / one_pass:,.0f}", f"{size_mb / cat:,.0f}", f"{merged / cat:,.0f}x",
          f"{one_pass / cat:,.0f}x")
     )  # fmt: skip
+    return {
+        "size_mb": size_mb,
+        "records": n,
+        "records_per_s_merged": n / merged,
+        "mb_per_s_merged": size_mb / merged,
+        "records_per_s_one_pass": n / one_pass,
+        "cat_mb_per_s": size_mb / cat,
+        "merged_over_cat": merged / cat,
+        "one_pass_over_cat": one_pass / cat,
+    }
 
 
 def _status_kb() -> dict[str, int]:
@@ -148,26 +160,31 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     console = Console()
     rows: list[tuple[str, ...]] = []
+    throughput: dict[str, dict[str, float]] = {}
     with tempfile.TemporaryDirectory(prefix="bench_readers.") as tmp:
         tmp_path = Path(tmp)
         t = time.perf_counter()
         long = write_session(tmp_path / "long", args.minutes)
         took = time.perf_counter() - t
         console.print(f"wrote a {args.minutes:g} min native session in {took:.1f} s")
-        measure(f"native {args.minutes:g} min", long, open_native, rows)
+        label = f"native {args.minutes:g} min"
+        throughput[label] = measure(label, long, open_native, rows)
         short = write_session(tmp_path / "short", args.bag_minutes)
         native_short = open_native(short)
         for storage in ("rosbag1", "sqlite3", "mcap"):
             path = tmp_path / ("short.bag" if storage == "rosbag1" else f"short_{storage}")
             export_bag(native_short, path, storage)
-            measure(f"{storage} {args.bag_minutes:g} min", path, open_dataset, rows)
-        measure(f"native {args.bag_minutes:g} min", short, open_native, rows)
+            label = f"{storage} {args.bag_minutes:g} min"
+            throughput[label] = measure(label, path, open_dataset, rows)
+        label = f"native {args.bag_minutes:g} min"
+        throughput[label] = measure(label, short, open_native, rows)
         backpack = REAL / "cartographer-backpack-2d"
         if backpack.is_dir():
             options = BagOptions(extrinsics=backpack / "backpack_2d.urdf")
             for name in ("b0-tiny.bag", "b0-short.bag"):
-                measure(f"{name} (real, bz2)", backpack / name,
-                        lambda p: open_dataset(p, options), rows)  # fmt: skip
+                label = f"{name} (real, bz2)"
+                throughput[label] = measure(label, backpack / name,
+                                            lambda p: open_dataset(p, options), rows)  # fmt: skip
         else:
             console.print(f"real bags not found at {REAL}: skipped")
         memory = memory_row(long)
@@ -193,6 +210,19 @@ def main(argv: list[str] | None = None) -> int:
     mem.add_row("growth while streaming", f"{grow:.0f}", f"{grow / data_mb:.1%}")
     mem.add_row("ru_maxrss (whole child)", f"{memory['maxrss_kb'] / 1024:.0f}", "")
     console.print(mem)
+    figures = {
+        "throughput": throughput,
+        "streaming_memory_mb": {
+            "data_mb": data_mb,
+            "resident_after_open": base,
+            "peak_resident": memory["peak"]["VmRSS"] / 1024,
+            "growth_while_streaming": grow,
+            "peak_private": memory["peak"]["RssAnon"] / 1024,
+            "peak_file_pages": memory["peak"]["RssFile"] / 1024,
+        },
+    }
+    config = {"minutes": args.minutes, "bag_minutes": args.bag_minutes}
+    console.print(f"result: {write_result('bench_readers', figures, config)}")
     return 0
 
 

@@ -23,6 +23,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from hybridnav.benchmarks.results import write_result
 from hybridnav.datasets.layout import DatasetInfo
 from hybridnav.datasets.native_writer import NativeWriter
 from hybridnav.datasets.sensors import CameraConfig, ImuConfig, LaserConfig
@@ -138,6 +139,25 @@ def main() -> None:
     width = max(len(name) for name, _ in rows)
     for name, value in rows:
         print(f"{name:<{width}}  {value}")
+    figures = {
+        "files": len(files),
+        "size_mb": size_mb,
+        "write_s": t_write,
+        "cat_s": t_cat,
+        "fingerprint_s": t_fp,
+        "fingerprint_over_cat": t_fp / t_cat,
+        "first_ingest_s": t_first,
+        "cached_rerun_s": t_cached,
+        "cached_over_first": t_cached / t_first,
+        "cached_job_local_worker_s": t_local,
+        "cached_job_dask_local_cluster_s": t_dask,
+        "ingest_cost": {
+            "wall_s": manifest.cost.wall_s,
+            "cpu_s": manifest.cost.cpu_s,
+            "peak_rss_mb": manifest.cost.peak_rss_mb,
+        },
+    }
+    print(f"result: {write_result('bench_runner', figures, {'duration_s': args.duration})}")
 
 
 if __name__ == "__main__":

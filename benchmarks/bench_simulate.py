@@ -32,6 +32,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from hybridnav.benchmarks.results import write_result
+
 
 def _child(options: dict) -> None:
     """Run one simulation and print its cost as JSON (the parent parses the last line)."""
@@ -46,6 +48,17 @@ def _child(options: dict) -> None:
     size = sum(p.stat().st_size for p in out.rglob("*") if p.is_file())
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     print(json.dumps({"wall_s": wall, "cpu_s": cpu, "peak_rss_mb": peak_mb, "bytes": size}))
+
+
+CASES: dict[str, dict] = {}
+"""Every case run in this process, by label: what ``_write`` records."""
+
+
+def _write(args: argparse.Namespace) -> None:
+    """The result file of this run (``bench_simulate_quick`` for ``--quick``)."""
+    name = "bench_simulate_quick" if args.quick else "bench_simulate"
+    config = {"quick": args.quick, "skip_long": args.skip_long, "only": args.only}
+    print(f"result: {write_result(name, CASES, config)}")
 
 
 def _run(label: str, options: dict) -> dict:
@@ -66,6 +79,11 @@ def _run(label: str, options: dict) -> dict:
         shutil.rmtree(tmp, ignore_errors=True)
     result.update(label=label, load_before=load, load_after=os.getloadavg()[0])
     duration = options["duration_s"]
+    CASES[label] = {
+        **result,
+        "simulated_s": duration,
+        "wall_over_simulated": result["wall_s"] / duration,
+    }
     print(
         f"{label:44s} {duration:7.0f} s simulated  wall {result['wall_s']:7.1f} s  "
         f"cpu {result['cpu_s']:7.1f} s  wall/sim {result['wall_s'] / duration:5.2f}  "
@@ -107,6 +125,7 @@ def main() -> int:
             f"{default['peak_rss_mb']:.0f} MB for {five:g} s"
         )
     if args.only == "speed":
+        _write(args)
         return 0
     memory = []
     for minutes in (1, 5) if args.quick or args.skip_long else (1, 5, 60):
@@ -124,6 +143,7 @@ def main() -> int:
         f"  peak RSS of IMU + laser sessions: {', '.join(f'{p:.0f} MB' for p in peaks)} "
         f"(growth {peaks[-1] - peaks[0]:+.0f} MB from shortest to longest)"
     )
+    _write(args)
     return 0
 
 

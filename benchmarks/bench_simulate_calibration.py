@@ -1,6 +1,7 @@
 """Cost and fidelity of the calibration-session simulator.
 
-Usage: ``.venv/bin/python -m hybridnav.benchmarks.bench_simulate_calibration [--views 20] [--cores 1]``
+Usage: ``.venv/bin/python -m hybridnav.benchmarks.bench_simulate_calibration [--views 20]
+[--cores 1]``
 
 In one run:
 
@@ -33,6 +34,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from hybridnav.benchmarks.results import write_result
 from hybridnav.datasets.simulate import calibration as sim
 from hybridnav.datasets.simulate import rig
 from hybridnav.datasets.simulate.calibration_config import CalibrationSimConfig
@@ -63,7 +65,8 @@ def _ring_estimator():
     return module
 
 
-def timing(views: int) -> sim.CleanSession:
+def timing(views: int) -> tuple[sim.CleanSession, dict[str, float]]:
+    """Render and write a session of ``views`` views; the session and its costs (s)."""
     config = CalibrationSimConfig(views=views, seed=1)
     with Clock() as total:
         session = sim.render_session(config)
@@ -92,10 +95,19 @@ def timing(views: int) -> sim.CleanSession:
     print(f"  per laser view (1081 beams x 9 rays): wall {las_w / n:.4f} s, cpu {las_c / n:.4f} s")
     print(f"write_session (noise + PNG + npy): wall {wr.wall:.2f} s, cpu {wr.cpu:.2f} s")
     print(f"re-noise with a new seed and re-write: wall {rn.wall:.2f} s, cpu {rn.cpu:.2f} s")
-    return session
+    return session, {
+        "views": n,
+        "render_wall_s": total.wall,
+        "render_cpu_s": total.cpu,
+        "background_cpu_s": bg.cpu,
+        "image_cpu_s_per_view": img_c / n,
+        "laser_cpu_s_per_view": las_c / n,
+        "write_cpu_s": wr.cpu,
+        "renoise_write_cpu_s": rn.cpu,
+    }
 
 
-def ring_accuracy(session: sim.CleanSession) -> None:
+def ring_accuracy(session: sim.CleanSession) -> dict[str, float]:
     est = _ring_estimator()
     stand, cam = session.config.stand, session.camera
     errors, shifts = [], []
@@ -118,9 +130,17 @@ def ring_accuracy(session: sim.CleanSession) -> None:
           f"{np.percentile(e, 95):.3f}, max {e.max():.3f}")  # fmt: skip
     print(f"  perspective shift of the outer ellipse's centre: median {np.median(s):.3f}, "
           f"max {s.max():.3f}")  # fmt: skip
+    return {
+        "rings": int(e.size),
+        "centre_error_px_median": float(np.median(e)),
+        "centre_error_px_p95": float(np.percentile(e, 95)),
+        "centre_error_px_max": float(e.max()),
+        "outer_ellipse_shift_px_median": float(np.median(s)),
+        "outer_ellipse_shift_px_max": float(s.max()),
+    }
 
 
-def planar_model_error(session: sim.CleanSession) -> None:
+def planar_model_error(session: sim.CleanSession) -> dict[str, float]:
     _p_L, _p_O, dist = sim.feature_rows(session)
     ok = np.all(np.isfinite(dist), axis=1)
     b = session.config.stand.b
@@ -128,12 +148,15 @@ def planar_model_error(session: sim.CleanSession) -> None:
     err = (eq2 - dist[ok, 2]) * 1e3
     print(f"paper eq. (2) with the laser's 3-D p34 on morozov2024, {ok.sum()} views: "
           f"pB3 error mean {err.mean():+.1f} mm, max |{np.abs(err).max():.1f}| mm")  # fmt: skip
+    return {"views": int(ok.sum()), "pB3_error_mm_mean": float(err.mean()),
+            "pB3_error_mm_max_abs": float(np.abs(err).max())}  # fmt: skip
 
 
-def plate_gaps(session: sim.CleanSession) -> None:
+def plate_gaps(session: sim.CleanSession) -> dict[str, int]:
     valid = [v for v in session.views if v.truth.valid]
     gaps = sum(bool(v.truth.gap) for v in valid)
     print(f"valid views where the laser sees between the plates past p3: {gaps} of {len(valid)}")
+    return {"valid_views": len(valid), "gap_views": gaps}
 
 
 def main() -> None:
@@ -144,10 +167,15 @@ def main() -> None:
     cores = sorted(os.sched_getaffinity(0))[: args.cores]
     os.sched_setaffinity(0, cores)
     print(f"pinned to cores {cores}; load average {os.getloadavg()[0]:.1f}")
-    session = timing(args.views)
-    ring_accuracy(session)
-    planar_model_error(session)
-    plate_gaps(session)
+    session, cost = timing(args.views)
+    figures = {
+        "cost": cost,
+        "ring_centres": ring_accuracy(session),
+        "paper_eq2_with_3d_p34": planar_model_error(session),
+        "plate_gaps": plate_gaps(session),
+    }
+    config = {"views": args.views, "cores": args.cores, "seed": 1}
+    print(f"result: {write_result('bench_simulate_calibration', figures, config)}")
 
 
 if __name__ == "__main__":

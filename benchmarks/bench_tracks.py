@@ -29,6 +29,7 @@ import gtsam
 import numpy as np
 import open3d as o3d
 from hybridnav.benchmarks.bench_fuse import _demo_like_session
+from hybridnav.benchmarks.results import write_result
 from hybridnav.datasets.dataset import Dataset
 from hybridnav.datasets.native import open_native
 from hybridnav.datasets.simulate.raycast import cast
@@ -146,6 +147,8 @@ def main() -> int:
         cells = (f"{v:.2f}" if isinstance(v, float) else str(v) for v in row.values())
         table.add_row(label, *cells)
     Console(width=200).print(table)
+    config = {"dataset": root.name, "outlier_px": OUTLIER_PX}
+    print(f"result: {write_result('bench_tracks', rows, config)}")
     return 0
 
 

@@ -337,9 +337,11 @@ def render(text: str, path: Path, results: dict[str, dict[str, Any] | None], roo
     return BLOCK.sub(block, text)
 
 
-def regenerate(paths: Iterable[Path], root: Path, check: bool) -> list[Path]:
+def regenerate(
+    paths: Iterable[Path], root: Path, check: bool, results_dir: Path = RESULTS_DIR
+) -> list[Path]:
     """Rewrite (or with ``check`` only compare) every file; the files that differ."""
-    results = load_results()
+    results = load_results(results_dir)
     stale = []
     for path in paths:
         text = path.read_text(encoding="utf-8")
