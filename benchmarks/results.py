@@ -4,7 +4,8 @@ Every benchmark ends with ``write_result(name, figures, config)``, which writes
 ``benchmarks/results/<name>.json``:
 
 ```
-{"name": ..., "commit": "<git HEAD>", "dirty": false, "date": "<ISO 8601, UTC>",
+{"name": ..., "commit": "<git HEAD when the run started>", "dirty": false,
+ "date": "<ISO 8601, UTC>",
  "machine": {"cpu_model": ..., "cores": 2, "memory_gb": 7.8, "load_average": 3.1},
  "config_digest": "<sha256 of the canonical JSON of config>", "config": {...},
  "figures": {...}}
@@ -72,6 +73,11 @@ def _memory_gb() -> float | None:
     return None
 
 
+STARTED = commit()
+"""The commit and dirtiness when the benchmark imported this module, i.e. of the code it
+runs: a run takes minutes to hours, and the tree may move meanwhile."""
+
+
 def machine() -> dict[str, Any]:
     """CPU model, core count, memory and the load average when the result was written."""
     return {
@@ -119,8 +125,8 @@ def write_result(
         config: everything that chose what was measured (options, seeds, durations),
             so that two result files can be told comparable or not by their digest.
     """
-    head, dirty = commit()
-    record = {
+    head, dirty = STARTED
+    record: dict[str, Any] = {
         "name": name,
         "commit": head,
         "dirty": dirty,
@@ -130,6 +136,9 @@ def write_result(
         "config": _plain(config),
         "figures": _plain(figures),
     }
+    at_end = commit()
+    if at_end != STARTED:
+        record["commit_at_end"] = {"commit": at_end[0], "dirty": at_end[1]}
     results_dir.mkdir(parents=True, exist_ok=True)
     path = results_dir / f"{name}.json"
     tmp = path.with_name(f".{path.name}.tmp")

@@ -127,6 +127,12 @@ SUMMARY_ROWS: tuple[Row, ...] = (
         ".1f",
     ),
     (
+        "calibration, 30 views, every method (s CPU)",
+        "bench_calibrate",
+        "speed_30_views.cpu_s",
+        ".1f",
+    ),
+    (
         "fusion, urban seed 9001: ATE (% of distance)",
         "bench_fuse_quick",
         "accuracy.urban_seed9001.ate_se3_percent",
@@ -161,17 +167,20 @@ SUMMARY_ROWS: tuple[Row, ...] = (
 
 def summary(results: dict[str, dict[str, Any] | None], link: str) -> list[str]:
     """The README's table: headline figures of every benchmark that has a result file."""
-    lines = ["| figure | value | measured by |", "|---|---|---|"]
+    lines = ["| figure | value | result file |", "|---|---|---|"]
+    used: dict[str, dict[str, Any]] = {}
     for label, name, path, spec in SUMMARY_ROWS:
         result = results.get(name)
         if result is None:
             continue
+        used[name] = result
         value = _get(result["figures"], path)
-        lines.append(f"| {label} | {_fmt(value, spec)} | {_provenance(result, link)} |")
+        lines.append(f"| {label} | {_fmt(value, spec)} | [{name}]({link}/{name}.json) |")
+    lines.append("")
+    lines += [f"* {_provenance(result, link)}" for result in used.values()]
     missing = sorted({n for _, n, _, _ in SUMMARY_ROWS if results.get(n) is None})
     if missing:
-        lines.append("")
-        lines.append("Not measured yet: " + ", ".join(f"`{n}`" for n in missing) + ".")
+        lines.append("* not measured yet: " + ", ".join(f"`{n}`" for n in missing))
     return lines
 
 
@@ -193,7 +202,8 @@ def calibrate_table(results: dict[str, dict[str, Any] | None], link: str) -> lis
     ]
     for stand, methods in figures["methods"].items():
         for method, r in methods.items():
-            own = method in ("paper", "hoang")
+            # The paper's figure is for each stand's own method (its Table 1).
+            own = (stand, method) in (("morozov2024", "paper"), ("hoang2014", "hoang"))
             paper_dt = _get(paper, f"delta_t_percent.{stand}") if own else None
             lines.append(
                 f"| {stand} | {method} | {r['runs']} | {_fmt(r['delta_t_percent'], '.2f')} | "
