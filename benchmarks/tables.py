@@ -290,6 +290,42 @@ def demo_output(results: dict[str, dict[str, Any] | None], link: str) -> list[st
     return lines
 
 
+def simulate_calibration_table(results: dict[str, dict[str, Any] | None], link: str) -> list[str]:
+    """Cost and fidelity of the calibration-session simulator (``bench_simulate_calibration``)."""
+    result = results.get("bench_simulate_calibration")
+    if result is None:
+        return _missing(
+            "bench_simulate_calibration",
+            "python -m hybridnav.benchmarks.bench_simulate_calibration",
+        )
+    f = result["figures"]
+    cost, rings, eq2, gaps = (
+        f["cost"],
+        f["ring_centres"],
+        f["paper_eq2_with_3d_p34"],
+        f["plate_gaps"],
+    )
+    return [
+        f"{_provenance(result, link)}, pinned to {result['config'].get('cores')} core(s).",
+        "",
+        "| figure | value |",
+        "|---|---|",
+        f"| views rendered | {cost['views']} |",
+        f"| rendering, CPU s per view | {_fmt(cost['render_cpu_s'] / cost['views'], '.3f')} |",
+        f"| writing the session (noise, PNG, npy), CPU s | {_fmt(cost['write_cpu_s'], '.2f')} |",
+        f"| ring centres vs true projection, median / 95 % / max px | "
+        f"{_fmt(rings['centre_error_px_median'], '.3f')} / "
+        f"{_fmt(rings['centre_error_px_p95'], '.3f')} / "
+        f"{_fmt(rings['centre_error_px_max'], '.3f')} |",
+        f"| outer ellipse's own centre off, median / max px | "
+        f"{_fmt(rings['outer_ellipse_shift_px_median'], '.3f')} / "
+        f"{_fmt(rings['outer_ellipse_shift_px_max'], '.3f')} |",
+        f"| paper eq. 2 with the laser's 3-D p34: pB3 error mean / max mm | "
+        f"{_fmt(eq2['pB3_error_mm_mean'], '+.1f')} / {_fmt(eq2['pB3_error_mm_max_abs'], '.1f')} |",
+        f"| valid views seeing between the plates | {gaps['gap_views']} of {gaps['valid_views']} |",
+    ]
+
+
 def index_table(results: dict[str, dict[str, Any] | None], link: str) -> list[str]:
     """Every result file: when, where and with what configuration it was measured."""
     lines = [
@@ -315,6 +351,7 @@ TABLES: dict[str, Callable[[dict[str, dict[str, Any] | None], str], list[str]]] 
     "fuse": fuse_table,
     "demo_cost": demo_cost_table,
     "demo_output": demo_output,
+    "simulate_calibration": simulate_calibration_table,
     "index": index_table,
 }
 """Table name (as in the ``<!-- results:NAME:begin -->`` marker) → the function making it."""
