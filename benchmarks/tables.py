@@ -326,6 +326,32 @@ def simulate_calibration_table(results: dict[str, dict[str, Any] | None], link: 
     ]
 
 
+def runner_table(results: dict[str, dict[str, Any] | None], link: str) -> list[str]:
+    """The runner's own cost (``bench_runner``)."""
+    result = results.get("bench_runner")
+    if result is None:
+        return _missing("bench_runner", "python -m hybridnav.benchmarks.bench_runner")
+    f = result["figures"]
+    duration = result["config"].get("duration_s")
+    return [
+        f"A {_fmt(duration, '.0f')} s session, {f['files']} files, {_fmt(f['size_mb'], '.1f')} MB; "
+        f"{_provenance(result, link)}.",
+        "",
+        "| step | time |",
+        "|---|---|",
+        f"| `cat` of every file (warm cache) | {_fmt(f['cat_s'], '.3f')} s |",
+        f"| dataset fingerprint | {_fmt(f['fingerprint_s'], '.3f')} s = "
+        f"{_fmt(f['fingerprint_over_cat'], '.2f')} × `cat` |",
+        f"| first `ingest` in process | {_fmt(f['first_ingest_s'], '.2f')} s |",
+        f"| fully cached rerun in process | {_fmt(f['cached_rerun_s'], '.3f')} s = "
+        f"{_fmt(f['cached_over_first'], '.3f')} × first |",
+        f"| the cached job on a new local worker | "
+        f"{_fmt(f['cached_job_local_worker_s'], '.2f')} s |",
+        f"| the cached job on a new dask `LocalCluster` | "
+        f"{_fmt(f['cached_job_dask_local_cluster_s'], '.2f')} s |",
+    ]
+
+
 def index_table(results: dict[str, dict[str, Any] | None], link: str) -> list[str]:
     """Every result file: when, where and with what configuration it was measured."""
     lines = [
@@ -351,6 +377,7 @@ TABLES: dict[str, Callable[[dict[str, dict[str, Any] | None], str], list[str]]] 
     "fuse": fuse_table,
     "demo_cost": demo_cost_table,
     "demo_output": demo_output,
+    "runner": runner_table,
     "simulate_calibration": simulate_calibration_table,
     "index": index_table,
 }
