@@ -439,7 +439,10 @@ def main() -> int:
         "seeds": lambda: seeds(args.sessions),
     }
     figures = {part: run() for part, run in runs.items() if part in parts}
+    # A partial run must not overwrite the full run's file.
     name = "bench_fuse_quick" if args.quick else "bench_fuse"
+    if not args.quick and set(figures) != set(runs):
+        name += "_" + "_".join(part for part in runs if part in figures)
     config = {"quick": args.quick, "only": sorted(figures), "duration_s": duration, **SEEDS}
     print(f"result: {write_result(name, figures, config)}")
     return 0
