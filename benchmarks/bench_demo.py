@@ -6,7 +6,8 @@ Runs the installed ``hybridnav demo`` in a fresh folder (as a user's first comma
 measures its wall time and the CPU time of it and all its child processes, then
 prints the cost the runner recorded for every stage of both sessions (wall, CPU,
 peak memory, time over real time), the time left to simulation and start-up, and
-the wall time of a second demo run on the same folder (everything cached).  The
+the wall time of a second demo run on the same folder (everything cached), and
+writes them with the demo's printed key figures to ``benchmarks/results/bench_demo.json``.  The
 budget is 3 minutes on 2 cores; the machine's load average is printed beside it,
 since wall time grows with other work on the machine and CPU time does not.
 """
@@ -24,6 +25,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from hybridnav.benchmarks.results import write_result
+from hybridnav.pipeline.cli_demo import key_figures
 from rich.console import Console
 from rich.table import Table
 
@@ -65,6 +68,7 @@ def main() -> None:
     for col in ("session", "stage", "wall (s)", "CPU (s)", "peak RSS (MB)", "time / real time"):
         table.add_column(col, justify="right" if "(" in col or "/" in col else "left")
     stage_wall = 0.0
+    stages: dict[str, dict[str, dict[str, float | None]]] = {}
     for session in SESSIONS:
         folder = out / session
         manifests = sorted((folder / ".manifests").glob("*.json"))
@@ -73,6 +77,10 @@ def main() -> None:
             c, d = m["cost"], m.get("data_duration_s")
             stage_wall += c["wall_s"]
             ratio = f"{c['wall_s'] / d:.3f}" if d else "–"
+            stages.setdefault(session, {})[m["stage"]] = {
+                **c,
+                "time_over_real_time": c["wall_s"] / d if d else None,
+            }
             table.add_row(
                 session,
                 m["stage"],
@@ -90,6 +98,20 @@ def main() -> None:
     rest = wall - stage_wall
     console.print(f"stages {stage_wall:.1f} s wall, simulation and start-up {rest:.1f} s")
     console.print(f"second run (datasets and every stage cached): {cached_wall:.1f} s")
+    metrics = [json.loads((out / s / "metrics.json").read_text()) for s in SESSIONS]
+    figures = {
+        "key_figures": {label: value for label, value, _ in key_figures(*metrics)},
+        "demo_wall_s": wall,
+        "demo_cpu_s": cpu,
+        "budget_s": BUDGET_S,
+        "stages_wall_s": stage_wall,
+        "simulation_and_startup_s": rest,
+        "cached_rerun_wall_s": cached_wall,
+        "load_average_before": load,
+        "stages": stages,
+    }
+    path = write_result("bench_demo", figures, {"command": "hybridnav demo OUT"})
+    console.print(f"result: {path}")
     if not args.keep and args.out is None:
         shutil.rmtree(base, ignore_errors=True)
 

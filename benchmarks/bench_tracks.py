@@ -16,7 +16,7 @@ chunks with fewer than ``min_track_views`` views or under ``min_smart_baseline_m
 camera baseline are left out, as the stage does.  Each chunk's point is triangulated
 with the true poses (GTSAM's ``triangulatePoint3``), and every view is compared with its
 projection.  The figures are what the camera factors are given, their noise and their
-outliers; the README's "camera bearings weighted at 7 px" quotes them (that σ is set by
+outliers; docs/decisions/017-* (camera bearings at 7 px) quotes them (that σ is set by
 the 19 sessions, not by these).
 """
 
@@ -29,6 +29,7 @@ import gtsam
 import numpy as np
 import open3d as o3d
 from hybridnav.benchmarks.bench_fuse import _demo_like_session
+from hybridnav.benchmarks.results import write_result
 from hybridnav.datasets.dataset import Dataset
 from hybridnav.datasets.native import open_native
 from hybridnav.datasets.simulate.raycast import cast
@@ -146,6 +147,8 @@ def main() -> int:
         cells = (f"{v:.2f}" if isinstance(v, float) else str(v) for v in row.values())
         table.add_row(label, *cells)
     Console(width=200).print(table)
+    config = {"dataset": root.name, "outlier_px": OUTLIER_PX}
+    print(f"result: {write_result('bench_tracks', rows, config)}")
     return 0
 
 

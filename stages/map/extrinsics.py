@@ -1,7 +1,8 @@
 """Where each laser sits on the body, as the run used it (``--calibration`` or ``T_BS``).
 
 Every laser is placed by ``datasets.placement.place_laser``, the rule the fuse
-stage uses too, so the map is the cloud the trajectory was estimated with.
+stage uses too (docs/interfaces.md, "Laser placement"), so the map is the cloud the
+trajectory was estimated with.
 """
 
 from __future__ import annotations

@@ -160,7 +160,7 @@ def _untrusted(ctx: StageContext) -> None:
 
 
 UNTRUSTED = Stage(
-    "untrusted", "1", ("calibration", "navigation"), ("count",), ("never.txt",), _untrusted,
+    "untrusted", ("calibration", "navigation"), ("count",), ("never.txt",), _untrusted,
     CalOnlyConfig,
 )  # fmt: skip
 UNTRUSTED_REGISTRY = {"count": "toy_stages:COUNT", "untrusted": "toy_stages:UNTRUSTED"}
