@@ -5,7 +5,8 @@ the bag reader take them from it instead of ``CameraInfo``.  Per camera
 (``cam0``, ``cam1``, ...): ``camera_model``, ``intrinsics: [fu, fv, pu, pv]``,
 ``distortion_model``, ``distortion_coeffs``, ``resolution: [w, h]``,
 ``rostopic`` and, when calibrated with an IMU, ``T_cam_imu`` (``T_C_B``, so
-``T_BS`` is its inverse).
+``T_BS`` is its inverse).  ``T_cam_laser`` (``T_CL``, as hybridnav's Kalibr-style
+export writes it) is read too.
 """
 
 from __future__ import annotations
@@ -32,6 +33,8 @@ class CamchainCamera:
     rostopic: str | None
     T_B_C: np.ndarray | None
     """Inverse of Kalibr's ``T_cam_imu``; ``None`` when the file has none."""
+    T_C_L: np.ndarray | None = None
+    """``T_cam_laser`` (laser points into the camera frame); ``None`` when absent."""
 
 
 def _camera(name: str, entry: Any, path: Path) -> CamchainCamera:
@@ -47,17 +50,27 @@ def _camera(name: str, entry: Any, path: Path) -> CamchainCamera:
         "distortion_model": entry.get("distortion_model", "none"),
         "distortion_coefficients": entry.get("distortion_coeffs", []),
     }
-    T_B_C = None
-    if "T_cam_imu" in entry:
-        try:
-            T_C_B = matrix_from_yaml(entry["T_cam_imu"], (4, 4))
-        except ValueError as exc:
-            raise ConfigError(path, str(exc), f"key '{name}.T_cam_imu'") from exc
-        if not is_rigid(T_C_B, tol=1e-4):
-            raise ConfigError(path, "not a rigid transform", f"key '{name}.T_cam_imu'")
-        T_B_C = invert_T(T_C_B)
+    T_C_B = _transform(entry, name, "T_cam_imu", path)
     topic = entry.get("rostopic")
-    return CamchainCamera(fields, str(topic) if topic else None, T_B_C)
+    return CamchainCamera(
+        fields,
+        str(topic) if topic else None,
+        None if T_C_B is None else invert_T(T_C_B),
+        _transform(entry, name, "T_cam_laser", path),
+    )
+
+
+def _transform(entry: dict[str, Any], name: str, key: str, path: Path) -> np.ndarray | None:
+    """The rigid 4×4 ``entry[key]``, or ``None`` when the entry has no such key."""
+    if key not in entry:
+        return None
+    try:
+        T = matrix_from_yaml(entry[key], (4, 4))
+    except ValueError as exc:
+        raise ConfigError(path, str(exc), f"key '{name}.{key}'") from exc
+    if not is_rigid(T, tol=1e-4):
+        raise ConfigError(path, "not a rigid transform", f"key '{name}.{key}'")
+    return T
 
 
 def load_camchain(path: Path | str) -> dict[str, CamchainCamera]:

@@ -53,8 +53,12 @@ def load_yaml(path: Path | str) -> Any:
 
 
 def dump_yaml(path: Path | str, data: Any) -> None:
-    """Write ``data`` as block-style YAML, atomically, keeping key order."""
-    write_text(path, yaml.safe_dump(to_plain(data), sort_keys=False, default_flow_style=None))
+    """Write ``data`` as block-style YAML, atomically, keeping key order; UTF-8 text ("·"
+    as itself, not the escape "\\xB7"), since calibration warnings carry such characters."""
+    text = yaml.safe_dump(
+        to_plain(data), sort_keys=False, default_flow_style=None, allow_unicode=True
+    )
+    write_text(path, text)
 
 
 def to_plain(value: Any) -> Any:

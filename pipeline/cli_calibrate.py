@@ -3,7 +3,9 @@
 The ingest and calibrate stages of the pipeline, through the same runner as
 ``hybridnav run`` (cached, atomic, with manifests).  ``--method`` overrides
 ``calibrate.method`` of the config file; the effective config, saved as
-``OUT/<dataset>/config.yaml``, shows the method that ran.
+``OUT/<dataset>/config.yaml``, shows the method that ran.  The report stage runs
+too unless ``--no-report`` (a calibration is read in its report), and the
+console shows the answer itself: ``T_CL`` per method (``reports.calibration_answer``).
 """
 
 from __future__ import annotations
@@ -37,6 +39,9 @@ def calibrate(
     config: Annotated[
         Path | None, typer.Option("--config", help="Run config, YAML or TOML (calibrate: ...).")
     ] = None,
+    report: Annotated[
+        bool, typer.Option("--report/--no-report", help="Also write report.html/report.md.")
+    ] = True,
 ) -> None:
     """Calibrate the laser→camera extrinsic T_CL on a stand session (SPEC section 6 outputs)."""
     import yaml
@@ -44,20 +49,19 @@ def calibrate(
     from hybridnav.pipeline.cli_run import execute
     from hybridnav.pipeline.config import read_config_file
 
+    stages = ["calibrate", "report"] if report else ["calibrate"]
     if method is None:
-        results = execute([dataset], out, config=config, stages=["calibrate"], console=Console())
+        results = execute([dataset], out, config=config, stages=stages, console=Console())
     else:
         # Validate the user's file as given (errors name it), then run with the override.
-        prepare_jobs([dataset], out, config=config, stages=["calibrate"])
+        prepare_jobs([dataset], out, config=config, stages=stages)
         raw = read_config_file(config) if config is not None else {}
         section = dict(raw.get("calibrate") or {})
         raw = {**raw, "calibrate": {**section, "method": method.value}}
         with tempfile.TemporaryDirectory(prefix="hybridnav-calibrate-") as tmp:
             effective = Path(tmp) / "config.yaml"
             effective.write_text(yaml.safe_dump(raw, sort_keys=False), encoding="utf-8")
-            results = execute(
-                [dataset], out, config=effective, stages=["calibrate"], console=Console()
-            )
+            results = execute([dataset], out, config=effective, stages=stages, console=Console())
     for r in results:
         if r.ok and r.out_dir is not None:
             _print_summary(Path(r.out_dir), Console())
@@ -66,35 +70,42 @@ def calibrate(
 
 
 def _print_summary(folder: Path, console: Console) -> None:
-    """Per method: views used, 1-sigma, and the errors when the dataset has the truth."""
+    """Per method: T_CL with σ, views and residuals; then the errors when there is a truth."""
     import json
 
+    from hybridnav.reports.calibration import read_estimates
+    from hybridnav.reports.calibration_answer import answer_table
     from rich.table import Table
 
     path = folder / "calibrate_metrics.json"
     if not path.is_file():
         return
     metrics = json.loads(path.read_text(encoding="utf-8"))
-    table = Table(title=f"T_CL of {folder.name} (calibration.yaml = {metrics['chosen']})")
-    for col in ("method", "views", "σ rot (deg)", "σ trans (mm)", "rot err (deg)", "δ_t (%)"):
-        table.add_column(col, justify="left" if col == "method" else "right")
-    for method, m in metrics["methods"].items():
-        rot = m.get("rotation_error_deg")
-        dt = m.get("delta_t")
-        table.add_row(
-            method,
-            f"{m['views_used']}/{m['views_used'] + m['views_rejected']}",
-            " ".join(f"{x:.3f}" for x in m["sigma"]["rotation_deg"]),
-            " ".join(f"{x:.1f}" for x in m["sigma"]["translation_mm"]),
-            "" if rot is None else f"{rot:.3f}",
-            "" if dt is None else f"{100 * dt:.2f}",
-        )
-    console.print(table)
+    table = answer_table(read_estimates(folder))
+    answer = Table(title=f"T_CL of {folder.name} (calibration.yaml = {metrics['chosen']})")
+    for k, col in enumerate(table.header):
+        answer.add_column(col, justify="left" if k == 0 else "right")
+    for row in table.rows:
+        answer.add_row(*row)
+    console.print(answer)
+    if metrics.get("has_truth"):
+        errors = Table(title="against the session's true T_CL")
+        for col in ("method", "rot err (deg)", "δ_t (%)"):
+            errors.add_column(col, justify="left" if col == "method" else "right")
+        for method, m in metrics["methods"].items():
+            rot, dt = m.get("rotation_error_deg"), m.get("delta_t")
+            errors.add_row(
+                method,
+                "" if rot is None else f"{rot:.3f}",
+                "" if dt is None else f"{100 * dt:.2f}",
+            )
+        console.print(errors)
     for method, m in metrics["methods"].items():
         for w in m["warnings"]:
             console.print(f"{method}: {w}", markup=False)
     for method, why in metrics["failures"].items():
         console.print(f"{method} failed: {why}", markup=False)
+    console.print(f"outputs in {folder}", markup=False)
 
 
 def register(app: typer.Typer) -> None:

@@ -119,6 +119,14 @@ def accepted_mask(views: pd.DataFrame, column: str = "accepted") -> np.ndarray:
     return col.astype(str).str.lower().isin(("1", "true", "yes", "y")).to_numpy()
 
 
+def _warnings(est: Estimate) -> list[str]:
+    """The calibrate stage's own warnings when the file carries them (one home for the
+    observability rule); the covariance's weak directions for a file that has none."""
+    if "warnings" in est.info:
+        return [str(w) for w in est.info["warnings"] or []]
+    return observability_warnings(est.covariance) if est.covariance is not None else []
+
+
 def summary(
     estimates: list[Estimate],
     T_true: np.ndarray | None,
@@ -137,9 +145,7 @@ def summary(
             "residuals": est.info.get("residuals"),
             "errors": errors(est.T_C_L, T_true) if T_true is not None else None,
             "sigma": sigmas(est.covariance) if est.covariance is not None else None,
-            "warnings": observability_warnings(est.covariance)
-            if est.covariance is not None
-            else [],
+            "warnings": _warnings(est),
         }
         methods.append(entry)
     out: dict[str, Any] = {"methods": methods, "stage": stage_metrics}

@@ -7,6 +7,7 @@ from typing import Any
 import numpy as np
 from hybridnav.reports import figures as fig
 from hybridnav.reports.calibration import accepted_mask
+from hybridnav.reports.calibration_answer import CAPTION, answer_table
 from hybridnav.reports.collect import Collected
 from hybridnav.reports.config import ReportConfig
 from hybridnav.reports.document import Block, Gallery, Paragraph, Section, Table, fmt
@@ -94,7 +95,11 @@ def calibration_section(c: Collected, fw: FigureWriter, config: ReportConfig) ->
     cal = c.metrics["calibration"]
     if cal is None:
         return None
-    blocks: list[Block] = [Paragraph(f"Calibration outputs read from {cal['source']}.")]
+    blocks: list[Block] = []
+    if c.estimates:
+        answer = answer_table(c.estimates)
+        blocks.append(Table(answer.header, answer.rows, CAPTION))
+    blocks.append(Paragraph(f"Calibration outputs read from {cal['source']}."))
     if cal["methods"]:
         blocks.append(_table1(cal))
         blocks.append(_residual_table(cal))
@@ -115,13 +120,15 @@ def calibration_section(c: Collected, fw: FigureWriter, config: ReportConfig) ->
                 )
             )
         for m in cal["methods"]:
-            warnings = [*m["warnings"], *(_method_metrics(cal, m["method"]).get("warnings") or [])]
+            warnings = dict.fromkeys(m["warnings"])  # each once, in order
             blocks += [Paragraph(f"{m['method']}: {w}", "warning") for w in warnings]
     views = c.views
     if views is not None and "accepted" in views:
         blocks += _views_blocks(c, fw, cal, views)
     if c.calibration_dir is not None:
-        overlays = sorted((c.calibration_dir / "overlays").glob("*.png"))[: config.overlays]
+        overlays = _accepted_first(sorted((c.calibration_dir / "overlays").glob("*.png")), views)[
+            : config.overlays
+        ]
         if overlays:
             blocks.append(
                 Gallery(
@@ -179,3 +186,14 @@ def _views_blocks(c: Collected, fw: FigureWriter, cal: dict[str, Any], views: An
             )
         )
     return blocks
+
+
+def _accepted_first(overlays: list[Any], views: Any) -> list[Any]:
+    """Overlays of accepted views first (in time order), then the rejected ones: the
+    gallery shows a handful, and a user wants to see the views the estimate rests on."""
+    if views is None or "accepted" not in views:
+        return overlays
+    accepted = {
+        str(t) for t, ok in zip(views[views.columns[0]], accepted_mask(views), strict=True) if ok
+    }
+    return sorted(overlays, key=lambda png: png.stem not in accepted)

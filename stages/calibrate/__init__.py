@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from hybridnav.pipeline.stage import Stage
 from hybridnav.stages.calibrate.config import CalibrateConfig
+from hybridnav.stages.calibrate.exports import EXPORTS
 from hybridnav.stages.calibrate.stage import run
 
 STAGE = Stage(
@@ -23,6 +24,7 @@ STAGE = Stage(
         "calibration_views.csv",
         "calibration_stand_poses.csv",
         "calibrate_metrics.json",
+        *EXPORTS,
     ),
     run=run,
     config_model=CalibrateConfig,

@@ -5,6 +5,7 @@
   plus ``sigma`` (the covariance's square-rooted diagonal, deg and mm),
   ``warnings``, ``camera`` and ``laser``;
 * ``calibration_<method>.yaml``: the same for every method that ran;
+* the chosen estimate's exports for other tools (Kalibr, URDF, tf2, JSON; ``exports.py``);
 * ``calibration_views.csv``: one row per view (columns in ``VIEW_COLUMNS``);
   empty cells where a value does not exist, never NaN;
 * ``calibration_stand_poses.csv``: the stand pose ``T_C_O`` the camera measured in every
@@ -26,10 +27,12 @@ from typing import Any
 
 import numpy as np
 from hybridnav.datasets.groundtruth import STAND_POSE_COLUMNS
+from hybridnav.datasets.sensors import CameraConfig
 from hybridnav.datasets.yamlio import dump_yaml, matrix_to_yaml, to_plain
 from hybridnav.pipeline.atomic import write_text
 from hybridnav.stages.calibrate.calibrate import CalibrationRun
 from hybridnav.stages.calibrate.config import CalibrateConfig
+from hybridnav.stages.calibrate.exports import write_exports
 from hybridnav.stages.calibrate.results import MethodResult
 
 VIEW_COLUMNS = (
@@ -70,17 +73,21 @@ def calibration_document(
     }
 
 
-def write_calibrations(folder: Path, run: CalibrationRun, config: CalibrateConfig) -> list[str]:
-    """``calibration.yaml`` and ``calibration_<method>.yaml``; returns the file names."""
+def write_calibrations(
+    folder: Path, run: CalibrationRun, config: CalibrateConfig, camera: CameraConfig
+) -> list[str]:
+    """``calibration.yaml``, ``calibration_<method>.yaml`` and the chosen estimate's
+    exports (``exports.py``); returns the file names."""
     names = []
     for method, res in run.results.items():
         name = f"calibration_{method}.yaml"
         dump_yaml(folder / name, calibration_document(res, run, config))
         names.append(name)
-    dump_yaml(
-        folder / "calibration.yaml", calibration_document(run.results[run.chosen], run, config)
-    )
-    return ["calibration.yaml", *names]
+    chosen = run.results[run.chosen]
+    document = calibration_document(chosen, run, config)
+    dump_yaml(folder / "calibration.yaml", document)
+    exports = write_exports(folder, document, chosen.T_C_L, chosen.covariance, camera)
+    return ["calibration.yaml", *names, *exports]
 
 
 def _num(x: float | None, digits: int = 6) -> str:

@@ -54,7 +54,7 @@ def write_outputs(
     folder, run: CalibrationRun, raw: list[RawView], ds: Dataset, config: CalibrateConfig
 ) -> dict[str, Any]:
     """Every output file of the stage into ``folder``; returns the metrics document."""
-    write_calibrations(folder, run, config)
+    write_calibrations(folder, run, config, ds.cameras[config.camera])
     write_text(folder / "calibration_views.csv", views_csv(run))
     write_text(folder / "calibration_stand_poses.csv", stand_poses_csv(run))
     metrics = metrics_document(run, ds, config)
