@@ -19,6 +19,7 @@ COMMAND_MODULES: list[str] = [
     "hybridnav.pipeline.cli_calibrate",
     "hybridnav.pipeline.cli_demo",
     "hybridnav.pipeline.cli_report",
+    "hybridnav.pipeline.cli_eval",
 ]
 
 

@@ -120,7 +120,8 @@ def calibration_section(c: Collected, fw: FigureWriter, config: ReportConfig) ->
                 )
             )
         for m in cal["methods"]:
-            warnings = dict.fromkeys(m["warnings"])  # each once, in order
+            own = _method_metrics(cal, m["method"]).get("warnings") or []
+            warnings = dict.fromkeys([*m["warnings"], *own])  # each once, in order
             blocks += [Paragraph(f"{m['method']}: {w}", "warning") for w in warnings]
     views = c.views
     if views is not None and "accepted" in views:
