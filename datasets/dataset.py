@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
+from hybridnav.datasets.gnss import GnssFixes
 from hybridnav.datasets.groundtruth import GroundTruth
 from hybridnav.datasets.layout import DatasetInfo
 from hybridnav.datasets.records import CameraFrame, ImuSample, LaserScan, Record
@@ -64,6 +65,8 @@ class Dataset:
     lasers: dict[str, LaserConfig] = field(default_factory=dict)
     imus: dict[str, ImuConfig] = field(default_factory=dict)
     ground_truth: GroundTruth | None = None
+    gnss: GnssFixes | None = None
+    """Satellite fixes in W (native ``gnss0/``, a bag's ``NavSatFix``); ``None`` = none."""
     streams: dict[str, StreamFactory] = field(default_factory=dict, repr=False)
     skips: list[Skip] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)

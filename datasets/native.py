@@ -21,6 +21,7 @@ import numpy as np
 from hybridnav.datasets import layout
 from hybridnav.datasets.csvio import read_csv_blocks
 from hybridnav.datasets.dataset import Dataset, Skip
+from hybridnav.datasets.gnss import read_gnss
 from hybridnav.datasets.groundtruth import read_ground_truth
 from hybridnav.datasets.images import image_file_problem, read_image_file
 from hybridnav.datasets.records import CameraFrame, ImuSample, LaserScan
@@ -72,6 +73,7 @@ def open_native(root: Path | str) -> Dataset:
         ds.sources[name] = str(root / name)
         ds.record_counts[name] = _count_rows(root / name / layout.DATA_CSV)
     ds.ground_truth = read_ground_truth(root)
+    ds.gnss = read_gnss(root)
     return ds
 
 

@@ -1,14 +1,7 @@
 """Simulated GNSS position fixes with outages, and their native folder ``gnss0/``.
 
-SPEC §4 has no GNSS sensor, so the navigation simulator defines one in the
-style of the others (documented in the README, section ``simulator``):
-
-* ``gnss0/sensor.yaml``: ``sensor_type: gnss``, ``rate_hz``, ``sigma_m`` (one-sigma
-  noise per axis), ``frame: W`` and ``T_BS`` (the antenna on the body; the
-  simulated antenna is at the body origin, so the identity);
-* ``gnss0/data.csv``: ``#timestamp [ns],p_x [m],p_y [m],p_z [m],sigma [m]``, the
-  antenna position in the dataset's world frame W (ENU, no geodetic
-  coordinates), one row per fix; outages are simply missing rows.
+The folder's format is defined (and read) in ``datasets.gnss``; the simulated
+antenna is at the body origin, so ``T_BS`` is the identity.
 
 Fixes come at ``rate_hz`` while satellites are visible; outages (urban
 canyons, tunnels) alternate with visible periods at random.
@@ -20,13 +13,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from hybridnav.datasets.csvio import read_csv_blocks
-from hybridnav.datasets.gnss import GnssFixes
-from hybridnav.datasets.yamlio import dump_yaml, load_yaml, matrix_to_yaml
-from hybridnav.pipeline.errors import DatasetError
-
-GNSS_DIR = "gnss0"
-GNSS_HEADER = ("#timestamp [ns]", "p_x [m]", "p_y [m]", "p_z [m]", "sigma [m]")
+from hybridnav.datasets.gnss import GNSS_DIR, GNSS_HEADER
+from hybridnav.datasets.yamlio import dump_yaml, matrix_to_yaml
 
 
 @dataclass(frozen=True)
@@ -84,26 +72,3 @@ class GnssWriter:
 
     def close(self) -> None:
         self._fh.close()
-
-
-def read_gnss(root: Path | str) -> GnssFixes | None:
-    """The fixes of a native dataset's ``gnss0/`` folder, ``None`` when it has none.
-
-    Raises:
-        DatasetError: a malformed ``data.csv`` or ``sensor.yaml``.
-    """
-    folder = Path(root) / GNSS_DIR
-    if not folder.is_dir():
-        return None
-    config = load_yaml(folder / "sensor.yaml")
-    if not isinstance(config, dict) or config.get("frame", "W") != "W":
-        raise DatasetError(folder / "sensor.yaml", "fixes must be given in the world frame W")
-    t, rows = [], []
-    for block in read_csv_blocks(folder / "data.csv", len(GNSS_HEADER)):
-        t.append(block.t_ns)
-        rows.append(np.asarray(block.values))
-    if not t:
-        return GnssFixes(np.zeros(0, np.int64), np.zeros((0, 3)), config.get("sigma_m"))
-    values = np.concatenate(rows)
-    sigma = float(np.median(values[:, 3])) if values.shape[0] else config.get("sigma_m")
-    return GnssFixes(np.concatenate(t), values[:, :3], sigma)

@@ -18,7 +18,6 @@ from hybridnav.datasets.calibration_file import read_calibration
 from hybridnav.datasets.dataset import Dataset, ImuArrays
 from hybridnav.datasets.geometry import invert_T
 from hybridnav.datasets.groundtruth import StateTrajectory
-from hybridnav.datasets.simulate.gnss_fixes import read_gnss
 from hybridnav.pipeline.errors import ConfigError, FusionError
 from hybridnav.pipeline.stage import Stage, StageContext
 from hybridnav.stages.fuse.config import FuseConfig
@@ -148,7 +147,7 @@ def _inputs(ds: Dataset, config: FuseConfig) -> tuple[FusionInputs, StateTraject
     imu = _imu_arrays(ds, imu_name, config.max_duration_s)
     if imu.t_ns.size < 2:
         raise FusionError(f"{ds.root / imu_name}: fewer than two IMU samples")
-    gnss = read_gnss(ds.root) if ds.source_format == "native" else None
+    gnss = ds.gnss
     truth = _truth(ds, imu, config.max_duration_s)
     frame = config.init.world_frame
     gauge = None

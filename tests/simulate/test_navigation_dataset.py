@@ -18,9 +18,10 @@ import cv2
 import numpy as np
 import open3d as o3d
 import pytest
+from hybridnav.datasets.gnss import read_gnss
 from hybridnav.datasets.native import open_native
 from hybridnav.datasets.simulate import rig
-from hybridnav.datasets.simulate.gnss_fixes import GnssModel, outage_windows, read_gnss, visible
+from hybridnav.datasets.simulate.gnss_fixes import GnssModel, outage_windows, visible
 from hybridnav.datasets.simulate.navigation import (
     LASER_OFFSET_NS,
     camera_config,
@@ -142,7 +143,11 @@ def test_layout_and_mounting(noise_free):
 def test_gnss_fixes_and_outages(noise_free):
     fixes = read_gnss(noise_free)
     assert fixes is not None and len(fixes) == 5 and fixes.sigma_m == 1.0
-    states = open_native(noise_free).ground_truth.states
+    ds = open_native(noise_free)
+    assert ds.gnss is not None  # a stream of the dataset (what the fuse stage reads)
+    np.testing.assert_array_equal(ds.gnss.t_ns, fixes.t_ns)
+    np.testing.assert_array_equal(ds.gnss.p_W, fixes.p_W)
+    states = ds.ground_truth.states
     at = np.searchsorted(states.t_ns, fixes.t_ns)
     np.testing.assert_allclose(fixes.p_W, states.p_W_B[at], atol=1e-9)
     windows = outage_windows(GnssModel(), 3600.0, np.random.default_rng(0))
