@@ -46,7 +46,7 @@ class ImuArrays:
 
 StreamFactory = Callable[[], Iterator[Record]]
 
-SourceFormat = Literal["native", "rosbag1", "rosbag2", "mcap"]
+SourceFormat = Literal["native", "rosbag1", "rosbag2", "mcap", "kitti"]
 
 
 @dataclass
@@ -72,6 +72,9 @@ class Dataset:
     warnings: list[str] = field(default_factory=list)
     sources: dict[str, str] = field(default_factory=dict)
     """Where each sensor's records come from: its folder, or ``bag:topic``."""
+    intrinsics_sources: dict[str, str] = field(default_factory=dict)
+    """Where each camera's intrinsics come from (a bag's camchain file or CameraInfo topic;
+    a native camera's ``sensor.yaml``), for ``inspect`` to say which was used."""
     record_counts: dict[str, int] = field(default_factory=dict)
     """Records each sensor's source holds (data rows, bag messages), skips included: the
     totals for progress bars and for ``inspect``, known without reading the records."""
@@ -80,7 +83,8 @@ class Dataset:
     readers of all records that do not need time order (``inspect``); cheaper than the
     merge when sensors share storage, as the compressed chunks of a ROS 1 bag do."""
     source_format: SourceFormat = "native"
-    """What ``root`` is: a native folder, a ROS 1 bag, a ROS 2 bag folder or an MCAP file."""
+    """What ``root`` is: a native folder, a ROS 1 bag, a ROS 2 bag folder, an MCAP file or
+    a KITTI IMU + GPS folder."""
     _seen_skips: set[Skip] = field(default_factory=set, init=False, repr=False, compare=False)
 
     @property

@@ -82,6 +82,8 @@ class SensorReport(_Frozen):
     """Width, height of the first decoded image."""
     image_type: str | None = None
     """``uint8 grey``, ``uint8 BGR``, ``uint16 grey``."""
+    intrinsics: str | None = None
+    """Where a camera's intrinsics come from (``Dataset.intrinsics_sources``)."""
     images_decoded: int | None = None
     gyro_norm_mean_rad_s: float | None = None
     accel_norm_mean_m_s2: float | None = None
@@ -223,6 +225,7 @@ def _sensor_report(
         nominal_rate_hz=configs[name].rate_hz,
         **times.figures(),  # type: ignore[arg-type]
         **stats.fields(),
+        intrinsics=ds.intrinsics_sources.get(name),
     )
     problems.extend(_sensor_problems(ds, report, source))
     return report

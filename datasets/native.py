@@ -60,6 +60,7 @@ def open_native(root: Path | str) -> Dataset:
         cfg_path = folder / layout.SENSOR_YAML
         if kind == "camera":
             ds.cameras[folder.name] = load_sensor_config(cfg_path, CameraConfig)
+            ds.intrinsics_sources[folder.name] = str(cfg_path)
             ds.streams[folder.name] = _camera_stream(ds, folder)
         elif kind == "laser":
             cfg = load_sensor_config(cfg_path, LaserConfig)

@@ -3,7 +3,8 @@
 * a folder with ``dataset.yaml``: the native layout (SPEC section 4);
 * a folder with ``metadata.yaml``: a ROS 2 bag (sqlite3 or MCAP storage);
 * a ``.bag`` file: a ROS 1 bag;
-* an ``.mcap`` file: an MCAP file read without ``metadata.yaml``.
+* an ``.mcap`` file: an MCAP file read without ``metadata.yaml``;
+* a folder with the KITTI IMU and GPS files (``datasets.kitti_dataset``).
 
 The decision is made from names only, before anything is parsed, so that a
 malformed file is reported by the reader that understands it.
@@ -15,6 +16,7 @@ from pathlib import Path
 
 from hybridnav.datasets import layout
 from hybridnav.datasets.dataset import Dataset, SourceFormat
+from hybridnav.datasets.kitti_dataset import is_kitti_folder, open_kitti
 from hybridnav.datasets.native import open_native
 from hybridnav.datasets.topics import BagOptions
 from hybridnav.pipeline.errors import DatasetError
@@ -33,14 +35,16 @@ def dataset_format(path: Path) -> SourceFormat:
             return "native"
         if (path / ROS2_METADATA).is_file():
             return "rosbag2"
+        if is_kitti_folder(path):
+            return "kitti"
         if any(path.glob("*.db3")) or any(path.glob("*.mcap")):
             raise DatasetError(
                 path / ROS2_METADATA, "ROS 2 bag folder without metadata.yaml (open the .mcap)"
             )
         raise DatasetError(
             path / layout.DATASET_YAML,
-            "missing dataset.yaml (not a native dataset folder, and no metadata.yaml of a "
-            "ROS 2 bag either)",
+            "missing dataset.yaml (not a native dataset folder, no metadata.yaml of a "
+            "ROS 2 bag, no KITTI IMU + GPS files either)",
         )
     if path.is_file():
         suffix = path.suffix.lower()
@@ -74,6 +78,8 @@ def open_dataset(path: Path | str, options: BagOptions | None = None) -> Dataset
         if options is not None and options != BagOptions():
             ds.warnings.append("bag options (topics, extrinsics) ignored for a native dataset")
         return ds
+    if fmt == "kitti":
+        return open_kitti(path)
     from hybridnav.datasets.rosbag import open_bag
 
     return open_bag(path, options or BagOptions(), fmt)

@@ -27,6 +27,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from hybridnav.datasets.bag_extras import (
+    NAVSAT_TYPES,
+    TF_TYPES,
+    read_navsat,
+    static_tree,
+    tf_extrinsics,
+)
 from hybridnav.datasets.camchain import CamchainCamera, load_camchain
 from hybridnav.datasets.dataset import Dataset, Skip, SourceFormat
 from hybridnav.datasets.extrinsics import load_extrinsics
@@ -94,6 +101,8 @@ def _messages(
     """``(topic, index, message, msgtype, bag time)`` of some topics in bag order, ``index``
     counting each topic's messages; read errors name the topic and message."""
     connections = [c for c in reader.connections if c.topic in topics]
+    if not connections:  # rosbags reads an empty list as "every topic"
+        return
     iterator = reader.messages(connections=connections)
     counts = dict.fromkeys(topics, 0)
     while True:
@@ -185,6 +194,13 @@ def open_bag(path: Path, options: BagOptions, fmt: SourceFormat) -> Dataset:
     with open_reader(path) as reader:
         infos = _topic_infos(reader, path)
         sel = select_topics(path, infos, options)
+        if not (sel.imu or sel.lasers or sel.cameras):
+            listing = ", ".join(f"{t.topic} ({t.msgtype})" for t in infos) or "no topics"
+            raise DatasetError(
+                path,
+                "no sensor topic (sensor_msgs/Imu, LaserScan, MultiEchoLaserScan, Image or "
+                f"CompressedImage); the bag has {listing}",
+            )
         ds.warnings.extend(sel.warnings)
         counts = {t.topic: t.count for t in infos}
         duration = int(reader.duration)
@@ -195,7 +211,17 @@ def open_bag(path: Path, options: BagOptions, fmt: SourceFormat) -> Dataset:
             firsts[sensor] = _first(reader, path, topic)
             frames[sensor] = options.frames.get(sensor) or str(firsts[sensor][0].header.frame_id)
         infos_msgs = {cam: _first(reader, path, t)[0] for cam, t in sel.camera_info.items()}
-    body = options.body_frame or frames.get("imu0")
+        body = options.body_frame or frames.get("imu0")
+
+        def messages(topics: list[str]) -> Iterator[tuple[str, int, Any, str, int]]:
+            return _messages(reader, path, topics)
+
+        if extrinsics is None and options.tf_static:
+            tf = [t.topic for t in infos if t.msgtype in TF_TYPES]
+            statics = [t for t in tf if t.rstrip("/").endswith("tf_static")]
+            moving = [t for t in tf if t not in statics]
+            extrinsics = tf_extrinsics(path, static_tree(messages, statics, moving), body, frames)
+        _read_gnss(ds, path, infos, options, messages)
 
     def T_BS(sensor: str) -> np.ndarray | None:
         return extrinsics.T_B_S(sensor, frames.get(sensor), body) if extrinsics else None
@@ -242,6 +268,34 @@ def open_bag(path: Path, options: BagOptions, fmt: SourceFormat) -> Dataset:
     return ds
 
 
+def _read_gnss(
+    ds: Dataset,
+    path: Path,
+    infos: list[TopicInfo],
+    options: BagOptions,
+    messages: Callable[[list[str]], Iterator[tuple[str, int, Any, str, int]]],
+) -> None:
+    """``ds.gnss`` from the NavSatFix topic (named, or the one with most messages)."""
+    navsats = sorted((t for t in infos if t.msgtype in NAVSAT_TYPES), key=lambda t: -t.count)
+    topic = options.gnss
+    if topic is not None and topic not in {t.topic for t in navsats}:
+        raise DatasetError(path, f"no sensor_msgs/NavSatFix topic {topic!r} (requested for gnss)")
+    if topic is None and not navsats:
+        return
+    topic = topic or navsats[0].topic
+    read = read_navsat(messages, topic, stamp_ns)
+    if read is None:
+        ds.warnings.append(f"NavSatFix topic {topic}: no valid fix, no GNSS")
+        return
+    ds.gnss = read.fixes
+    ds.sources["gnss"] = f"{path}:{topic}"
+    lat, lon, alt = read.origin
+    ds.warnings.append(
+        f"GNSS from {topic}: {len(read.fixes)} fixes in ENU about lat {lat:.7f}, lon {lon:.7f}, "
+        f"alt {alt:.2f} m" + (f"; {read.no_fix} without a fix left out" if read.no_fix else "")
+    )
+
+
 def _camera(
     ds: Dataset,
     path: Path,
@@ -263,12 +317,16 @@ def _camera(
     if T is None:
         ds.warnings.append(f"no extrinsics for {sensor} ({topic}): T_BS = identity")
         T = np.eye(4)
+    if sensor in camchain:  # given explicitly: it beats what the bag says
+        data = {**camchain[sensor].fields, "rate_hz": rate, "T_BS": T}
+        ds.intrinsics_sources[sensor] = f"camchain {camchain_file}"
+        if sensor in infos_msgs:
+            ds.intrinsics_sources[sensor] += f" (CameraInfo {sel.camera_info[sensor]} not used)"
+        return parse_model(CameraConfig, data, camchain_file or path)
     if sensor in infos_msgs:
         record = f"topic {sel.camera_info[sensor]} message 0"
+        ds.intrinsics_sources[sensor] = f"CameraInfo {sel.camera_info[sensor]}"
         return camera_config(infos_msgs[sensor], rate, T, path, record)
-    if sensor in camchain:
-        data = {**camchain[sensor].fields, "rate_hz": rate, "T_BS": T}
-        return parse_model(CameraConfig, data, camchain_file or path)
     if sensor in sel.explicit_cameras:
         raise DatasetError(
             path,

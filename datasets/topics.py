@@ -94,6 +94,12 @@ class BagOptions(BaseModel):
     """A Kalibr ``imu.yaml`` to take the IMU noise from instead of ``imu_noise``."""
     use_bag_time: bool = False
     """Time-stamp records with the bag's receive time instead of ``header.stamp``."""
+    gnss: str | None = None
+    """``sensor_msgs/NavSatFix`` topic read as ``Dataset.gnss``; by default the NavSatFix
+    topic with most messages (``datasets.bag_extras``)."""
+    tf_static: bool = True
+    """Without ``extrinsics``, take ``T_BS`` from ``/tf_static`` and the unchanging
+    transforms of ``/tf`` (``datasets.bag_extras``)."""
     name: str | None = None
     """Dataset name; by default the bag's file name without its suffix."""
     kind: Literal["calibration", "navigation"] = "navigation"

@@ -142,11 +142,12 @@ def _print_report(console: Console, report: InspectReport) -> None:
         console.print(_table("ranges", columns, lasers))
     cameras = [
         (s.name, "-" if s.image_size is None else f"{s.image_size[0]}x{s.image_size[1]}",
-         s.image_type or "-", str(s.images_decoded))
+         s.image_type or "-", str(s.images_decoded), s.intrinsics or "-")
         for s in sensors if s.kind == "camera"
     ]  # fmt: skip
     if cameras:
-        console.print(_table("images", ("camera", "size", "type", "decoded"), cameras))
+        columns = ("camera", "size", "type", "decoded", "intrinsics from")
+        console.print(_table("images", columns, cameras))
     imus = [
         (s.name, _fmt(s.gyro_norm_mean_rad_s), _fmt(s.accel_norm_mean_m_s2))
         for s in sensors

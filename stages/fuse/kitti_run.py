@@ -3,7 +3,9 @@
 GTSAM's ``IMUKittiExampleGPS.py`` does the same with ``ImuFactor`` and iSAM2
 and reaches 0.81 m against the unused fixes (once its CHOLESKY factorisation
 is changed to QR).  Here the data goes through our own reader
-(``hybridnav.datasets.kitti``) and the same estimator as every other dataset.
+(``hybridnav.datasets.kitti``) and the same estimator as every other dataset;
+``hybridnav run KITTI_FOLDER --config`` with ``KITTI_CONFIG`` as the ``fuse`` section
+does the same through the runner (``datasets.kitti_dataset``).
 
 Settings that differ from the stage defaults, and why:
 
@@ -19,13 +21,11 @@ Settings that differ from the stage defaults, and why:
 from __future__ import annotations
 
 from hybridnav.datasets.kitti import KittiSession, read_kitti
+from hybridnav.datasets.kitti_dataset import KITTI_GRAVITY
 from hybridnav.stages.fuse.config import FuseConfig
 from hybridnav.stages.fuse.estimator import fuse
 from hybridnav.stages.fuse.interface import FusionInputs, FusionResult
 from hybridnav.stages.fuse.metrics import gnss_metrics
-
-KITTI_GRAVITY = 9.8
-"""As in GTSAM's example (the accelerometer bias absorbs the difference to 9.80665)."""
 
 KITTI_CONFIG = FuseConfig.model_validate(
     {

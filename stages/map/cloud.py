@@ -38,12 +38,25 @@ def remove_outliers(points: np.ndarray, neighbors: int, std_ratio: float) -> np.
     return keep
 
 
+_PLY_PROPERTIES = (
+    ("double", "x"), ("double", "y"), ("double", "z"),
+    ("uchar", "red"), ("uchar", "green"), ("uchar", "blue"), ("uchar", "colored"),
+)  # fmt: skip
+
+
 def write_ply(path: Path, cloud: MapCloud) -> None:
     """``map.ply``: binary PLY, ``x y z`` (double), ``red green blue`` and ``colored`` (uchar).
 
     Every point has an RGB (PLY gives all vertices the same properties); ``colored`` says
-    whether it came from a camera image (1) or is the neutral stand-in colour (0).
+    whether it came from a camera image (1) or is the neutral stand-in colour (0).  An
+    empty cloud (a dataset without a laser) gets the same header and no vertex, written
+    here because open3d refuses to write one.
     """
+    if len(cloud.points_W) == 0:
+        props = "".join(f"property {t} {n}\n" for t, n in _PLY_PROPERTIES)
+        header = f"ply\nformat binary_little_endian 1.0\nelement vertex 0\n{props}end_header\n"
+        path.write_bytes(header.encode("ascii"))
+        return
     pc = o3d.t.geometry.PointCloud(o3d.core.Tensor(np.ascontiguousarray(cloud.points_W, float)))
     pc.point.colors = o3d.core.Tensor(np.ascontiguousarray(cloud.rgb, np.uint8))
     pc.point.colored = o3d.core.Tensor(cloud.colored.astype(np.uint8).reshape(-1, 1))

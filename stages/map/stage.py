@@ -126,12 +126,34 @@ def _metrics(
     return metrics
 
 
+def _no_laser(ctx: StageContext, config: MapConfig) -> None:
+    """A session without any laser (KITTI IMU + GPS): an empty map, said so in the metrics
+    and the notes, so the report and recording of the navigation still get written."""
+    why = "the dataset has no laser: nothing to map"
+    ctx.notes.append(f"map: {why}")
+    empty = MapCloud(np.zeros((0, 3)), np.zeros((0, 3), np.uint8), np.zeros(0, bool))
+    write_ply(ctx.work_dir / "map.ply", empty)
+    metrics = {
+        "trajectory": config.trajectory_file,
+        "voxel_size_m": config.voxel_size_m,
+        "points": 0,
+        "colored_points": 0,
+        "colored_fraction": None,
+        "no_map": why,
+    }
+    text = json.dumps(metrics, indent=2, allow_nan=False) + "\n"
+    (ctx.work_dir / "map_metrics.json").write_text(text, encoding="utf-8")
+
+
 def run(ctx: StageContext) -> None:
     """Build ``map.ply`` and ``map_metrics.json`` (see the module docstring)."""
     config = ctx.config
     if not isinstance(config, MapConfig):
         raise StageError(f"map stage given a {type(config).__name__}, not a MapConfig")
     ds = ctx.dataset
+    if not ds.lasers and config.lasers is None:
+        _no_laser(ctx, config)
+        return
     track = PoseTrack.read_tum(ctx.out_dir / config.trajectory_file)
     mounts = _mounts(ctx, config)
     acc = accumulate(

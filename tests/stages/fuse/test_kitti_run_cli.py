@@ -1,0 +1,82 @@
+"""``hybridnav run KITTI_FOLDER --out OUT``: KITTI IMU + GPS through the runner, like any
+navigation session (trajectories, metrics, report, recording), reproducing 0.75 m."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+from hybridnav.datasets.kitti import GPS_FILE, IMU_FILE, METADATA_FILE, example_file
+from hybridnav.datasets.open import dataset_format, open_dataset
+from hybridnav.stages.fuse.kitti_run import KITTI_CONFIG, with_outage
+
+OUTAGE = (200.0, 30.0)
+
+
+def _run(folder: Path, out: Path, config: Path) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "hybridnav.pipeline.cli", "run", str(folder), "--out", str(out),
+         "--config", str(config)],
+        capture_output=True, text=True, timeout=900,
+    )  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def kitti_folder(tmp_path_factory) -> Path:
+    folder = tmp_path_factory.mktemp("kitti") / "KITTI"
+    folder.mkdir()
+    for name in (IMU_FILE, GPS_FILE, METADATA_FILE):
+        shutil.copy(example_file(name), folder / name)
+    return folder
+
+
+def _config(path: Path, fuse) -> Path:
+    path.write_text(yaml.safe_dump({"fuse": fuse.model_dump(mode="json")}), encoding="utf-8")
+    return path
+
+
+@pytest.fixture(scope="module")
+def clean(kitti_folder: Path, tmp_path_factory) -> Path:
+    tmp = tmp_path_factory.mktemp("kitti-out")
+    proc = _run(kitti_folder, tmp / "out", _config(tmp / "kitti.yaml", KITTI_CONFIG))
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return tmp / "out" / "KITTI"
+
+
+def test_folder_is_a_navigation_dataset(kitti_folder: Path) -> None:
+    assert dataset_format(kitti_folder) == "kitti"
+    ds = open_dataset(kitti_folder)
+    assert ds.info.kind == "navigation" and list(ds.imus) == ["imu0"]
+    assert ds.gnss is not None and len(ds.gnss) == 470
+    assert ds.record_counts["imu0"] == 46968
+    assert any("IMU gap of 1.920 s" in w for w in ds.warnings)
+
+
+def test_run_reproduces_the_075_m_rmse_on_unused_fixes(clean: Path) -> None:
+    gnss = json.loads((clean / "fuse_metrics.json").read_text())["gnss"]
+    assert gnss["used"] == 46 and gnss["fixes"] == 460
+    assert 0.70 < gnss["rmse_unused_m"] < 0.76
+    outputs = ("trajectory_fused.tum", "trajectory_fused_dense.tum", "trajectory_imu_only.tum")
+    outputs += ("report.html", "report.md", "metrics.json", "recording.rrd", "map_metrics.json")
+    for name in outputs:
+        assert (clean / name).stat().st_size > 0, name
+    assert json.loads((clean / "map_metrics.json").read_text())["points"] == 0
+    assert (
+        "0.755" in (clean / "report.md").read_text() or "0.754" in (clean / "report.md").read_text()
+    )
+
+
+def test_outage_drift_is_reported(kitti_folder: Path, clean: Path, tmp_path: Path) -> None:
+    config = _config(tmp_path / "outage.yaml", with_outage(KITTI_CONFIG, *OUTAGE))
+    proc = _run(kitti_folder, tmp_path / "out", config)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    metrics = json.loads((tmp_path / "out" / "KITTI" / "fuse_metrics.json").read_text())
+    (outage,) = metrics["gnss"]["outages"]
+    clean_rmse = json.loads((clean / "fuse_metrics.json").read_text())["gnss"]["rmse_unused_m"]
+    assert outage["fixes"] == 30
+    assert 3 * clean_rmse < outage["max_error_m"] < 50.0
