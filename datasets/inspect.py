@@ -321,7 +321,14 @@ def _sensor_problems(ds: Dataset, s: SensorReport, source: str) -> list[Problem]
     if s.records == 0:
         out.append(_warning(s.name, source, None, "no records"))
         return out
-    if s.rate_hz is not None and abs(s.rate_hz / s.nominal_rate_hz - 1.0) > RATE_TOLERANCE:
+    # A stand session records a few scans or frames per view, not a continuous stream: its
+    # measured rate says how often views were taken, nothing about the device's rate_hz.
+    continuous = ds.info.kind == "navigation"
+    if (
+        continuous
+        and s.rate_hz is not None
+        and abs(s.rate_hz / s.nominal_rate_hz - 1.0) > RATE_TOLERANCE
+    ):
         out.append(
             _warning(
                 s.name,

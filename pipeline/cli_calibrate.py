@@ -63,10 +63,15 @@ def calibrate(
             effective.write_text(yaml.safe_dump(raw, sort_keys=False), encoding="utf-8")
             results = execute([dataset], out, config=effective, stages=stages, console=Console())
     for r in results:
-        if r.ok and r.out_dir is not None:
+        if r.ok and r.out_dir is not None and "calibrate" not in r.not_applicable:
             _print_summary(Path(r.out_dir), Console())
     if not all(r.ok for r in results):
         raise typer.Exit(1)
+    wrong = [r for r in results if "calibrate" in r.not_applicable]
+    if wrong:
+        from hybridnav.pipeline.errors import DatasetError
+
+        raise DatasetError(wrong[0].dataset, "not a calibration session: nothing to calibrate")
 
 
 def _print_summary(folder: Path, console: Console) -> None:

@@ -71,6 +71,9 @@ def execute(
         results = run_batch(specs, runner, bars.handle, bars.finished)
     console.print(summary_table(results))
     for r in results:
+        if r.out_dir is not None:
+            console.print(f"{r.name or r.dataset}: outputs in {r.out_dir}", markup=False)
+    for r in results:
         if r.traceback:
             console.print(f"\ntraceback of {r.dataset}:\n{r.traceback}", markup=False)
     return results
@@ -104,8 +107,19 @@ def run(
         int | None,
         typer.Option("--workers", min=1, help="Jobs at once (local) or LocalCluster workers."),
     ] = None,
+    trajectory_format: Annotated[
+        str,
+        typer.Option("--trajectory-format", help="Also write trajectory_*.tum as kitti or euroc."),
+    ] = "tum",
 ) -> None:
     """Run the pipeline's stages on every DATASET, reusing cached outputs."""
+    from hybridnav.datasets.trajectory_formats import OutputFormat
+    from hybridnav.pipeline.errors import ConfigError
+
+    if trajectory_format not in OutputFormat.__members__:
+        raise ConfigError(
+            "--trajectory-format", f"{trajectory_format!r} is not tum, kitti or euroc"
+        )
     selected = [s.strip() for s in stages.split(",") if s.strip()] if stages else None
     results = execute(
         datasets,
@@ -117,6 +131,12 @@ def run(
         scheduler=scheduler,
         workers=workers,
     )
+    if trajectory_format != "tum":
+        from hybridnav.datasets.trajectory_formats import convert_trajectories
+
+        for r in results:
+            if r.ok and r.out_dir is not None:
+                convert_trajectories(Path(r.out_dir), OutputFormat(trajectory_format))
     if not all(r.ok for r in results):
         raise typer.Exit(1)
 

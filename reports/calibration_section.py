@@ -137,7 +137,8 @@ def calibration_section(c: Collected, fw: FigureWriter, config: ReportConfig) ->
                         fw.thumbnail(
                             png,
                             f"overlay_{png.stem}",
-                            f"view {png.stem}: laser points on the image through T_CL",
+                            f"{_view_label(png.stem, views)}: laser points on the image "
+                            "through T_CL",
                             OVERLAY_WIDTH_PX,
                         )
                         for png in overlays
@@ -198,3 +199,16 @@ def _accepted_first(overlays: list[Any], views: Any) -> list[Any]:
         str(t) for t, ok in zip(views[views.columns[0]], accepted_mask(views), strict=True) if ok
     }
     return sorted(overlays, key=lambda png: png.stem not in accepted)
+
+
+def _view_label(stem: str, views: Any) -> str:
+    """``view 3 at 20.0 s (accepted)`` rather than a raw nanosecond stamp."""
+    if views is None or "accepted" not in views or not stem.isdigit():
+        return f"view {stem}"
+    stamps = views[views.columns[0]].to_numpy(np.int64)
+    hit = np.flatnonzero(stamps == int(stem))
+    if not hit.size:
+        return f"view {stem}"
+    k = int(hit[0])
+    status = "accepted" if accepted_mask(views)[k] else f"rejected: {views['reason'].iloc[k]}"
+    return f"view {k + 1} at {(stamps[k] - stamps[0]) * 1e-9:.1f} s ({status})"

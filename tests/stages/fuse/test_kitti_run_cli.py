@@ -4,11 +4,13 @@ navigation session (trajectories, metrics, report, recording), reproducing 0.75 
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 from hybridnav.datasets.kitti import GPS_FILE, IMU_FILE, METADATA_FILE, example_file
@@ -18,12 +20,15 @@ from hybridnav.stages.fuse.kitti_run import KITTI_CONFIG, with_outage
 OUTAGE = (200.0, 30.0)
 
 
-def _run(folder: Path, out: Path, config: Path) -> subprocess.CompletedProcess:
+def _cli(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "hybridnav.pipeline.cli", "run", str(folder), "--out", str(out),
-         "--config", str(config)],
-        capture_output=True, text=True, timeout=900,
+        [sys.executable, "-m", "hybridnav.pipeline.cli", *args],
+        capture_output=True, text=True, timeout=900, env={**os.environ, "COLUMNS": "200"},
     )  # fmt: skip
+
+
+def _run(folder: Path, out: Path, config: Path, *extra: str) -> subprocess.CompletedProcess:
+    return _cli("run", str(folder), "--out", str(out), "--config", str(config), *extra)
 
 
 @pytest.fixture(scope="module")
@@ -43,8 +48,10 @@ def _config(path: Path, fuse) -> Path:
 @pytest.fixture(scope="module")
 def clean(kitti_folder: Path, tmp_path_factory) -> Path:
     tmp = tmp_path_factory.mktemp("kitti-out")
-    proc = _run(kitti_folder, tmp / "out", _config(tmp / "kitti.yaml", KITTI_CONFIG))
+    config = _config(tmp / "kitti.yaml", KITTI_CONFIG)
+    proc = _run(kitti_folder, tmp / "out", config, "--trajectory-format", "kitti")
     assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert f"KITTI: outputs in {tmp / 'out' / 'KITTI'}" in proc.stdout  # the run summary says where
     return tmp / "out" / "KITTI"
 
 
@@ -80,3 +87,21 @@ def test_outage_drift_is_reported(kitti_folder: Path, clean: Path, tmp_path: Pat
     clean_rmse = json.loads((clean / "fuse_metrics.json").read_text())["gnss"]["rmse_unused_m"]
     assert outage["fixes"] == 30
     assert 3 * clean_rmse < outage["max_error_m"] < 50.0
+
+
+def test_trajectory_format_kitti_reads_back_as_the_tum_poses(clean: Path) -> None:
+    from evo.tools import file_interface
+
+    tum = file_interface.read_tum_trajectory_file(str(clean / "trajectory_fused.tum"))
+    kitti = file_interface.read_kitti_poses_file(str(clean / "trajectory_fused.kitti.txt"))
+    assert kitti.num_poses == tum.num_poses
+    for a, b in zip(kitti.poses_se3, tum.poses_se3, strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+
+
+def test_calibrate_on_a_navigation_dataset_is_an_error(kitti_folder: Path, tmp_path: Path) -> None:
+    proc = _cli("calibrate", str(kitti_folder), "--out", str(tmp_path / "out"), "--no-report")
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [
+        f"error: {kitti_folder}: not a calibration session: nothing to calibrate"
+    ]
