@@ -56,10 +56,20 @@ def test_gap_rate_and_size_problems(native_copy: Path) -> None:
     assert any("image is 64x48, sensor config says 640x48" in t for t in texts)
 
 
-def test_calibration_session_and_rate_warning(calibration_template: Path) -> None:
+def test_calibration_session_and_rate_warning(calibration_template: Path, native_copy) -> None:
+    """A stand session takes a few frames per view: its measured rate differs from the
+    device's rate_hz by design and gets no warning; a navigation stream's does."""
     report = inspect_dataset(open_dataset(calibration_template))
     assert report.stand == "morozov2024"
-    assert any("measured rate" in p.problem for p in report.problems if p.sensor == "cam0")
+    cam = _sensor(report, "cam0")
+    assert abs(cam.rate_hz / cam.nominal_rate_hz - 1) > 0.5
+    assert not [p for p in report.problems if "measured rate" in p.problem]
+    yaml_path = native_copy / "imu0" / "sensor.yaml"
+    text = yaml_path.read_text()
+    assert "rate_hz: 200" in text
+    yaml_path.write_text(text.replace("rate_hz: 200", "rate_hz: 400"))
+    report = inspect_dataset(open_dataset(native_copy))
+    assert any("measured rate" in p.problem for p in report.problems if p.sensor == "imu0")
 
 
 def test_session_problems(native_copy: Path) -> None:
