@@ -68,6 +68,10 @@ def prepare_jobs(
     check_selection(stages, list(registry))
     if calibration is not None and not Path(calibration).is_file():
         raise ConfigError(calibration, "calibration file not found")
+    if calibration is not None:  # a file without T_CL fails now, not in the fuse stage
+        from hybridnav.datasets.calibration_file import read_calibration
+
+        read_calibration(Path(calibration))
     raw = read_config_file(config) if config is not None else {}
     check_sections(raw, list(registry), config)
     loaded = load_stages(stages_to_load(stages, raw, list(registry)), registry)

@@ -1,0 +1,30 @@
+"""CLI rough edges of issue 24 that need no real run."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "hybridnav.pipeline.cli", *args],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+
+
+def test_calibration_without_T_CL_fails_before_any_stage(tmp_path: Path) -> None:
+    bad = tmp_path / "calibration.yaml"
+    bad.write_text("method: joint\nviews: {used: 3}\n", encoding="utf-8")
+    out = tmp_path / "out"
+    proc = _cli("run", str(tmp_path / "any"), "--out", str(out), "--calibration", str(bad))
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == f"error: {bad}: key 'T_CL': required key is missing"
+    assert not out.exists()
+
+
+def test_bad_trajectory_format_is_one_line(tmp_path: Path) -> None:
+    proc = _cli("run", str(tmp_path), "--out", str(tmp_path / "o"), "--trajectory-format", "ply")
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1
+    assert "--trajectory-format" in proc.stderr and "'ply'" in proc.stderr
