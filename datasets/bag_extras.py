@@ -1,4 +1,4 @@
-"""What a bag says besides its sensor streams: static transforms and satellite fixes.
+"""What a bag says besides its sensor streams: static transforms, satellite fixes, truth.
 
 * ``/tf_static`` (``tf2_msgs/TFMessage``), and the transforms of ``/tf`` that never
   change over the bag, are the rig's extrinsics when no extrinsics file is given:
@@ -7,6 +7,9 @@
   ``STATUS_FIX`` (0) are left out and counted; latitude, longitude and altitude go
   to ENU about the first valid fix (``datasets.geodetic``); the noise is the median
   horizontal σ of the stated covariances, unknown when none is stated.
+* A ``nav_msgs/Odometry`` / ``geometry_msgs/PoseStamped`` topic named in the topic
+  mapping (``ground_truth:``) becomes the dataset's ground-truth states, moved from the
+  message's frame to the body through the static transforms when they link the two.
 """
 
 from __future__ import annotations
@@ -19,8 +22,15 @@ from typing import Any
 import numpy as np
 from hybridnav.datasets.extrinsics import Extrinsics
 from hybridnav.datasets.geodetic import geodetic_to_enu
-from hybridnav.datasets.geometry import invert_T, make_T, quat_wxyz_to_R, quat_xyzw_to_wxyz
+from hybridnav.datasets.geometry import (
+    R_to_quat_wxyz,
+    invert_T,
+    make_T,
+    quat_wxyz_to_R,
+    quat_xyzw_to_wxyz,
+)
 from hybridnav.datasets.gnss import GnssFixes
+from hybridnav.datasets.groundtruth import StateTrajectory
 
 TF_TYPES = ("tf2_msgs/msg/TFMessage", "tf/msg/tfMessage")
 NAVSAT_TYPES = ("sensor_msgs/msg/NavSatFix",)
@@ -133,3 +143,53 @@ def read_navsat(messages: Messages, topic: str, stamp: Callable[[Any], int]) -> 
     p = geodetic_to_enu(g[order, 0], g[order, 1], g[order, 2], origin)
     fixes = GnssFixes(t_ns[keep], p[keep], float(np.median(sigma)) if sigma else None)
     return NavSatRead(fixes, origin, no_fix + int(np.count_nonzero(~keep)))
+
+
+POSE_TYPES = (
+    "nav_msgs/msg/Odometry",
+    "geometry_msgs/msg/PoseStamped",
+    "geometry_msgs/msg/PoseWithCovarianceStamped",
+)
+"""Message types a bag's ground-truth topic may carry (``BagOptions.ground_truth``)."""
+
+
+@dataclass(frozen=True)
+class PoseTruth:
+    """The poses of a ground-truth topic: ``T_W_X`` of the frame ``frame`` (``None``: the
+    message does not say which; Odometry's ``child_frame_id`` otherwise)."""
+
+    t_ns: np.ndarray
+    T_W_X: np.ndarray
+    frame: str | None
+
+
+def read_pose_truth(
+    messages: Messages, topic: str, stamp: Callable[[Any], int]
+) -> PoseTruth | None:
+    """The stamped poses of an Odometry / PoseStamped topic, in time order, duplicates dropped."""
+    t, poses, frame = [], [], None
+    for _, _, msg, msgtype, _ in messages([topic]):
+        pose = msg.pose.pose if msgtype != "geometry_msgs/msg/PoseStamped" else msg.pose
+        if msgtype == "nav_msgs/msg/Odometry":
+            frame = str(msg.child_frame_id).lstrip("/") or None
+        p, q = pose.position, pose.orientation
+        R = quat_wxyz_to_R(quat_xyzw_to_wxyz(np.array([q.x, q.y, q.z, q.w], dtype=float)))
+        t.append(stamp(msg))
+        poses.append(make_T(R, [p.x, p.y, p.z]))
+    if len(t) < 2:
+        return None
+    order = np.argsort(np.asarray(t), kind="stable")
+    t_ns = np.asarray(t, dtype=np.int64)[order]
+    keep = np.concatenate([[True], np.diff(t_ns) > 0])
+    return PoseTruth(t_ns[keep], np.asarray(poses)[order][keep], frame)
+
+
+def truth_states(truth: PoseTruth, T_X_B: np.ndarray) -> StateTrajectory:
+    """Body states ``T_W_B = T_W_X · T_X_B``; velocity by central differences of the
+    positions; the biases are unknown (NaN), since no pose topic carries them."""
+    T = truth.T_W_X @ T_X_B
+    p = T[:, :3, 3]
+    v = np.gradient(p, (truth.t_ns - truth.t_ns[0]) * 1e-9, axis=0)  # seconds since the
+    # first pose: absolute epoch seconds in float64 keep only ~0.2 µs
+    nan = np.full_like(p, np.nan)
+    return StateTrajectory(truth.t_ns, p, R_to_quat_wxyz(T[:, :3, :3]), v, nan, nan.copy())

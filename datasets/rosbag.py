@@ -29,14 +29,19 @@ from typing import Any
 import numpy as np
 from hybridnav.datasets.bag_extras import (
     NAVSAT_TYPES,
+    POSE_TYPES,
     TF_TYPES,
+    StaticTree,
     read_navsat,
+    read_pose_truth,
     static_tree,
     tf_extrinsics,
+    truth_states,
 )
 from hybridnav.datasets.camchain import CamchainCamera, load_camchain
 from hybridnav.datasets.dataset import Dataset, Skip, SourceFormat
 from hybridnav.datasets.extrinsics import load_extrinsics
+from hybridnav.datasets.groundtruth import GroundTruth
 from hybridnav.datasets.layout import DatasetInfo
 from hybridnav.datasets.records import CameraFrame, ImuSample, LaserScan, Record
 from hybridnav.datasets.ros_messages import (
@@ -216,12 +221,15 @@ def open_bag(path: Path, options: BagOptions, fmt: SourceFormat) -> Dataset:
         def messages(topics: list[str]) -> Iterator[tuple[str, int, Any, str, int]]:
             return _messages(reader, path, topics)
 
-        if extrinsics is None and options.tf_static:
+        tree = StaticTree()
+        if options.tf_static:
             tf = [t.topic for t in infos if t.msgtype in TF_TYPES]
             statics = [t for t in tf if t.rstrip("/").endswith("tf_static")]
-            moving = [t for t in tf if t not in statics]
-            extrinsics = tf_extrinsics(path, static_tree(messages, statics, moving), body, frames)
+            tree = static_tree(messages, statics, [t for t in tf if t not in statics])
+        if extrinsics is None:
+            extrinsics = tf_extrinsics(path, tree, body, frames)
         _read_gnss(ds, path, infos, options, messages)
+        _read_truth(ds, path, infos, options, messages, tree, body)
 
     def T_BS(sensor: str) -> np.ndarray | None:
         return extrinsics.T_B_S(sensor, frames.get(sensor), body) if extrinsics else None
@@ -294,6 +302,42 @@ def _read_gnss(
         f"GNSS from {topic}: {len(read.fixes)} fixes in ENU about lat {lat:.7f}, lon {lon:.7f}, "
         f"alt {alt:.2f} m" + (f"; {read.no_fix} without a fix left out" if read.no_fix else "")
     )
+
+
+def _read_truth(
+    ds: Dataset,
+    path: Path,
+    infos: list[TopicInfo],
+    options: BagOptions,
+    messages: Callable[[list[str]], Iterator[tuple[str, int, Any, str, int]]],
+    tree: StaticTree,
+    body: str | None,
+) -> None:
+    """``ds.ground_truth`` from the topic the mapping names (``ground_truth:``)."""
+    topic = options.ground_truth
+    if topic is None:
+        return
+    types = {t.topic: t.msgtype for t in infos}
+    if types.get(topic) not in POSE_TYPES:
+        found = types.get(topic, "missing")
+        raise DatasetError(
+            path, f"ground_truth topic {topic!r} is {found}, expected {' or '.join(POSE_TYPES)}"
+        )
+    truth = read_pose_truth(messages, topic, stamp_ns)
+    if truth is None:
+        raise DatasetError(path, "fewer than two poses", f"topic {topic}")
+    T_X_B = np.eye(4)
+    if truth.frame and body and truth.frame != body:
+        linked = tree.T(truth.frame, body)
+        if linked is None:
+            ds.warnings.append(
+                f"ground truth {topic} is of frame {truth.frame}, not linked to the body "
+                f"{body} by static transforms: used as the body's pose"
+            )
+        else:
+            T_X_B = linked
+    ds.ground_truth = GroundTruth(states=truth_states(truth, T_X_B))
+    ds.sources["ground_truth"] = f"{path}:{topic}"
 
 
 def _camera(

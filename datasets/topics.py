@@ -97,6 +97,10 @@ class BagOptions(BaseModel):
     gnss: str | None = None
     """``sensor_msgs/NavSatFix`` topic read as ``Dataset.gnss``; by default the NavSatFix
     topic with most messages (``datasets.bag_extras``)."""
+    ground_truth: str | None = None
+    """``nav_msgs/Odometry`` or ``geometry_msgs/PoseStamped`` topic read as the ground-truth
+    trajectory of the body (for the report and the evaluation); never chosen automatically,
+    since odometry is not truth unless the user says so."""
     tf_static: bool = True
     """Without ``extrinsics``, take ``T_BS`` from ``/tf_static`` and the unchanging
     transforms of ``/tf`` (``datasets.bag_extras``)."""

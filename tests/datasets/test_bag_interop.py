@@ -148,6 +148,8 @@ def _rig_bag(path: Path, storage: str, configs: dict, **extra) -> dict[str, np.n
                 "/cam0/image_raw", t + 2, np.zeros(cam.resolution[::-1], np.uint8), "mono8", "cam"
             )
             w.camera_info("/cam0/camera_info", t + 2, cam, "cam")
+            if extra.get("odometry"):
+                _odometry(w, t + 3, 0.5 * k)
             if extra.get("navsat"):
                 for lat, lon, alt, status, dt in extra["navsat"][k]:
                     _navsat(w, t + dt, lat, lon, alt, status)
@@ -221,3 +223,22 @@ def test_explicit_camchain_beats_camera_info_and_inspect_says_so(tmp_path: Path,
     topics.write_text(f"camchain: {camchain}\n")
     proc = _inspect(path, "--topics", str(topics))
     assert "camchain" in proc.stdout and "not used" in proc.stdout, proc.stdout + proc.stderr
+
+
+def test_odometry_topic_as_ground_truth_of_the_body(tmp_path: Path, configs) -> None:
+    """Odometry of base_link, moved to the body (the IMU frame) by /tf_static."""
+    path2 = _bag_path(tmp_path, "mcap", "truth2")
+    T = _rig_bag(path2, "mcap", configs, odometry=True)
+    ds = open_dataset(path2, BagOptions(ground_truth="/odom"))
+    states = ds.ground_truth.states
+    assert len(states) == 4
+    poses = states.poses()
+    for k in range(4):
+        T_odom_base = make_T(np.eye(3), [0.5 * k, 0.0, 0.0])
+        np.testing.assert_allclose(poses[k], T_odom_base @ T["imu"], atol=1e-9)
+    np.testing.assert_allclose(states.v_W_B[:, 0], 5.0, atol=1e-9)  # 0.5 m every 0.1 s
+    assert open_dataset(path2).ground_truth is None  # never chosen automatically
+    with pytest.raises(
+        DatasetError, match="ground_truth topic '/scan' is sensor_msgs/msg/LaserScan"
+    ):
+        open_dataset(path2, BagOptions(ground_truth="/scan"))
