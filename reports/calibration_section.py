@@ -161,8 +161,8 @@ def _views_blocks(c: Collected, fw: FigureWriter, cal: dict[str, Any], views: An
     t_col = views.columns[0]
     t_s = (views[t_col].to_numpy(np.int64) - int(views[t_col].iloc[0])) * 1e-9
     p_cols = [f"{p}_{a} [m]" for p in ("p2", "p3", "p4") for a in ("x", "y")]
-    if all(col in views for col in p_cols):
-        p_L = views[p_cols].to_numpy(float).reshape(-1, 3, 2)
+    p_L = views[p_cols].to_numpy(float).reshape(-1, 3, 2) if set(p_cols) <= set(views) else None
+    if p_L is not None and np.isfinite(p_L).any():  # a chessboard has no p2..p4: no Fig. 7
         shares = {
             m["method"]: float(np.mean(accepted_mask(views, f"accepted_{m['method']}")))
             for m in cal["methods"]
@@ -177,17 +177,35 @@ def _views_blocks(c: Collected, fw: FigureWriter, cal: dict[str, Any], views: An
                 "method's share of accepted views (after paper Fig. 7).",
             )
         )
-    res_cols = [col for col in views.columns if "residual" in col or "rms" in col]
-    series = {col: views[col].to_numpy(float) for col in res_cols}
-    if series:
+    groups: dict[str, dict[str, np.ndarray]] = {}
+    for col in views.columns:
+        unit = _residual_unit(str(col))
+        if unit is not None and np.isfinite(views[col].to_numpy(float)).any():
+            groups.setdefault(unit, {})[str(col)] = views[col].to_numpy(float)
+    for unit, series in groups.items():
         blocks.append(
             fw.add(
-                "calibration_residuals",
-                lambda: fig.view_residuals(t_s, series, ok),
-                "Per-view residuals of the calibration.",
+                f"calibration_residuals_{unit}",
+                lambda series=series, unit=unit: fig.view_residuals(t_s, series, ok, unit),
+                f"Per-view residuals of the calibration in {RESIDUAL_UNITS[unit]}.",
             )
         )
     return blocks
+
+
+RESIDUAL_UNITS = {"px": "pixels", "m": "metres", "whitened": "whitened units (σ)"}
+"""Each residual plot holds one unit (``results.ViewOutcome.residual``): paper and hoang
+in pixels, joint a whitened RMS, checkerboard metres; the target fits are pixels."""
+_METHOD_UNITS = {"paper": "px", "hoang": "px", "joint": "whitened", "checkerboard": "m"}
+
+
+def _residual_unit(column: str) -> str | None:
+    """The unit of a residual column of ``calibration_views.csv``, ``None`` for others."""
+    if column.startswith("residual_"):
+        return _METHOD_UNITS.get(column.removeprefix("residual_"))
+    if "rms" in column and "[px]" in column:
+        return "px"
+    return None
 
 
 def _accepted_first(overlays: list[Any], views: Any) -> list[Any]:

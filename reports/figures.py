@@ -288,8 +288,10 @@ def view_diagram(p_L: np.ndarray, accepted: np.ndarray, shares: dict[str, float]
     return fig
 
 
-def view_residuals(t_s: np.ndarray, series: dict[str, np.ndarray], accepted: np.ndarray) -> Figure:
-    """Per-view residuals of the calibration (one line per residual column)."""
+def view_residuals(
+    t_s: np.ndarray, series: dict[str, np.ndarray], accepted: np.ndarray, unit: str = ""
+) -> Figure:
+    """Per-view residuals of the calibration in one unit (one line per residual column)."""
     fig, ax = _figure()
     for name, values in series.items():
         ax.plot(t_s, values, ".-", lw=0.8, ms=4, label=name)
@@ -298,7 +300,7 @@ def view_residuals(t_s: np.ndarray, series: dict[str, np.ndarray], accepted: np.
         for t in t_s[rejected]:
             ax.axvline(t, color=COLORS["imu_only"], alpha=0.15, lw=3)
     ax.set_xlabel("view time (s); red bands: rejected views")
-    ax.set_ylabel("residual")
+    ax.set_ylabel(f"residual ({unit})" if unit else "residual")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     return fig

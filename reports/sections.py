@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 from hybridnav.reports import figures as fig
 from hybridnav.reports.calibration_section import calibration_section
 from hybridnav.reports.collect import Collected
@@ -22,6 +23,7 @@ from hybridnav.reports.document import (
     key_value_table,
 )
 from hybridnav.reports.figures import FigureWriter
+from hybridnav.reports.trajectory import read_covariances
 
 FUSION_NOT_SHOWN = ("evaluation", "notes", "initial_state")
 """fuse_metrics.json keys left out of the report's table (shown elsewhere, or long text)."""
@@ -136,12 +138,19 @@ def trajectory_section(c: Collected, fw: FigureWriter) -> Section | None:
         )
     else:
         blocks.append(Paragraph("No ground truth: trajectory accuracy cannot be measured."))
+        if c.paths:
+            blocks.append(_no_truth_table(c))
     if c.paths:
+        shown = " and ".join(
+            {"gt": "the truth", "fused": "the fused", "imu_only": "the IMU-only"}[n]
+            for n in ("gt", "fused", "imu_only")
+            if n in c.paths
+        )
         blocks.append(
             fw.add(
                 "trajectory_top",
                 lambda: fig.trajectory_top(c.paths),
-                "Top view of the truth, the fused and the IMU-only trajectories.",
+                f"Top view of {shown} trajectories.",
             )
         )
     if c.evals:
@@ -186,6 +195,28 @@ def trajectory_section(c: Collected, fw: FigureWriter) -> Section | None:
             )
         )
     return Section("trajectory", "Trajectory", tuple(blocks))
+
+
+def _no_truth_table(c: Collected) -> Table:
+    """Without a truth: what can still be said, the path length and the fused estimate's
+    own one-sigma position uncertainty at its last keyframe."""
+    sigma = None
+    cov_path = c.out_dir / "trajectory_fused_cov.csv"
+    if cov_path.is_file():
+        _, cov = read_covariances(cov_path)
+        if len(cov) and np.all(np.isfinite(cov[-1, 3:, 3:])):
+            sigma = float(np.sqrt(np.trace(cov[-1, 3:, 3:])))
+    rows = []
+    for name in ("fused", "imu_only"):
+        if name in c.paths:
+            length = float(np.linalg.norm(np.diff(c.paths[name], axis=0), axis=1).sum())
+            rows.append((name, fmt(length, 4), fmt(sigma, 3) if name == "fused" else "–"))
+    return Table(
+        ("trajectory", "path length (m)", "final position σ (m)"),
+        tuple(rows),
+        "Path length of each estimate; σ = sqrt(trace) of the fused estimate's position "
+        "covariance at its last keyframe (– when the covariances were not computed).",
+    )
 
 
 def map_section(c: Collected, fw: FigureWriter) -> Section | None:

@@ -76,6 +76,10 @@ def test_real_chessboard_report_shows_accepted_views_first_and_each_warning_once
     assert warnings and len(warnings) == len(set(warnings))  # each warning once
     assert "measured rate" not in html  # a stand session's rate is not the device's
     assert html.index("<th>T_CL</th>") < html.index("<th>method</th>")  # the answer first
+    md = hokuyo_report.with_suffix(".md").read_text(encoding="utf-8")
+    assert "figures/calibration_views.png" not in md  # a chessboard has no p2..p4 to draw
+    assert "figures/calibration_residuals_px.png" in md  # one unit per residual plot
+    assert "figures/calibration_residuals_m.png" in md
 
 
 def test_real_chessboard_report_opens_in_chromium(hokuyo_report: Path) -> None:

@@ -33,7 +33,8 @@ def test_every_section_is_in_both_renderings(handmade: Run) -> None:
         "map_top",
         "map_distances",
         "calibration_views",
-        "calibration_residuals",
+        "calibration_residuals_px",  # target fit and hoang: pixels
+        "calibration_residuals_whitened",  # joint: whitened, never on the pixel axis
         "cost",
         "sensor_rates",
     ):

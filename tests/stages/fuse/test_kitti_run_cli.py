@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -73,9 +74,12 @@ def test_run_reproduces_the_075_m_rmse_on_unused_fixes(clean: Path) -> None:
     for name in outputs:
         assert (clean / name).stat().st_size > 0, name
     assert json.loads((clean / "map_metrics.json").read_text())["points"] == 0
-    assert (
-        "0.755" in (clean / "report.md").read_text() or "0.754" in (clean / "report.md").read_text()
-    )
+    md = (clean / "report.md").read_text()
+    assert f"| gnss.rmse_unused_m | {gnss['rmse_unused_m']:.3g} |" in md
+    # Without a truth the section says what it can: path length, no "truth" in the caption.
+    assert "Top view of the fused and the IMU-only trajectories." in md
+    length = float(re.search(r"^\| fused \| ([\d.]+) \|", md, re.M).group(1))
+    assert 3500 < length < 3800  # the GPS track is 3.69 km
 
 
 def test_outage_drift_is_reported(kitti_folder: Path, clean: Path, tmp_path: Path) -> None:
