@@ -82,6 +82,8 @@ class SensorReport(_Frozen):
     """Width, height of the first decoded image."""
     image_type: str | None = None
     """``uint8 grey``, ``uint8 BGR``, ``uint16 grey``."""
+    intrinsics: str | None = None
+    """Where a camera's intrinsics come from (``Dataset.intrinsics_sources``)."""
     images_decoded: int | None = None
     gyro_norm_mean_rad_s: float | None = None
     accel_norm_mean_m_s2: float | None = None
@@ -223,6 +225,7 @@ def _sensor_report(
         nominal_rate_hz=configs[name].rate_hz,
         **times.figures(),  # type: ignore[arg-type]
         **stats.fields(),
+        intrinsics=ds.intrinsics_sources.get(name),
     )
     problems.extend(_sensor_problems(ds, report, source))
     return report
@@ -318,7 +321,14 @@ def _sensor_problems(ds: Dataset, s: SensorReport, source: str) -> list[Problem]
     if s.records == 0:
         out.append(_warning(s.name, source, None, "no records"))
         return out
-    if s.rate_hz is not None and abs(s.rate_hz / s.nominal_rate_hz - 1.0) > RATE_TOLERANCE:
+    # A stand session records a few scans or frames per view, not a continuous stream: its
+    # measured rate says how often views were taken, nothing about the device's rate_hz.
+    continuous = ds.info.kind == "navigation"
+    if (
+        continuous
+        and s.rate_hz is not None
+        and abs(s.rate_hz / s.nominal_rate_hz - 1.0) > RATE_TOLERANCE
+    ):
         out.append(
             _warning(
                 s.name,

@@ -23,6 +23,7 @@ from hybridnav.datasets.confine import confine_read
 from hybridnav.datasets.csvio import read_csv_blocks
 from hybridnav.datasets.dataset import Dataset, Skip
 from hybridnav.datasets.errors import DatasetError
+from hybridnav.datasets.gnss import read_gnss
 from hybridnav.datasets.groundtruth import read_ground_truth
 from hybridnav.datasets.images import image_file_problem, read_image_file
 from hybridnav.datasets.records import CameraFrame, ImuSample, LaserScan
@@ -61,6 +62,7 @@ def open_native(root: Path | str) -> Dataset:
         cfg_path = folder / layout.SENSOR_YAML
         if kind == "camera":
             ds.cameras[folder.name] = load_sensor_config(cfg_path, CameraConfig)
+            ds.intrinsics_sources[folder.name] = str(cfg_path)
             ds.streams[folder.name] = _camera_stream(ds, folder)
         elif kind == "laser":
             cfg = load_sensor_config(cfg_path, LaserConfig)
@@ -74,6 +76,7 @@ def open_native(root: Path | str) -> Dataset:
         ds.sources[name] = str(root / name)
         ds.record_counts[name] = _count_rows(root / name / layout.DATA_CSV)
     ds.ground_truth = read_ground_truth(root)
+    ds.gnss = read_gnss(root)
     return ds
 
 

@@ -95,6 +95,16 @@ class BagOptions(BaseModel):
     """A Kalibr ``imu.yaml`` to take the IMU noise from instead of ``imu_noise``."""
     use_bag_time: bool = False
     """Time-stamp records with the bag's receive time instead of ``header.stamp``."""
+    gnss: str | None = None
+    """``sensor_msgs/NavSatFix`` topic read as ``Dataset.gnss``; by default the NavSatFix
+    topic with most messages (``datasets.bag_extras``)."""
+    ground_truth: str | None = None
+    """``nav_msgs/Odometry`` or ``geometry_msgs/PoseStamped`` topic read as the ground-truth
+    trajectory of the body (for the report and the evaluation); never chosen automatically,
+    since odometry is not truth unless the user says so."""
+    tf_static: bool = True
+    """Without ``extrinsics``, take ``T_BS`` from ``/tf_static`` and the unchanging
+    transforms of ``/tf`` (``datasets.bag_extras``)."""
     name: str | None = None
     """Dataset name; by default the bag's file name without its suffix."""
     kind: Literal["calibration", "navigation"] = "navigation"

@@ -7,6 +7,7 @@ from typing import Any
 import numpy as np
 from hybridnav.reports import figures as fig
 from hybridnav.reports.calibration import accepted_mask
+from hybridnav.reports.calibration_answer import CAPTION, answer_table
 from hybridnav.reports.collect import Collected
 from hybridnav.reports.config import ReportConfig
 from hybridnav.reports.document import Block, Gallery, Paragraph, Section, Table, fmt
@@ -94,7 +95,11 @@ def calibration_section(c: Collected, fw: FigureWriter, config: ReportConfig) ->
     cal = c.metrics["calibration"]
     if cal is None:
         return None
-    blocks: list[Block] = [Paragraph(f"Calibration outputs read from {cal['source']}.")]
+    blocks: list[Block] = []
+    if c.estimates:
+        answer = answer_table(c.estimates)
+        blocks.append(Table(answer.header, answer.rows, CAPTION))
+    blocks.append(Paragraph(f"Calibration outputs read from {cal['source']}."))
     if cal["methods"]:
         blocks.append(_table1(cal))
         blocks.append(_residual_table(cal))
@@ -115,13 +120,16 @@ def calibration_section(c: Collected, fw: FigureWriter, config: ReportConfig) ->
                 )
             )
         for m in cal["methods"]:
-            warnings = [*m["warnings"], *(_method_metrics(cal, m["method"]).get("warnings") or [])]
+            own = _method_metrics(cal, m["method"]).get("warnings") or []
+            warnings = dict.fromkeys([*m["warnings"], *own])  # each once, in order
             blocks += [Paragraph(f"{m['method']}: {w}", "warning") for w in warnings]
     views = c.views
     if views is not None and "accepted" in views:
         blocks += _views_blocks(c, fw, cal, views)
     if c.calibration_dir is not None:
-        overlays = sorted((c.calibration_dir / "overlays").glob("*.png"))[: config.overlays]
+        overlays = _accepted_first(sorted((c.calibration_dir / "overlays").glob("*.png")), views)[
+            : config.overlays
+        ]
         if overlays:
             blocks.append(
                 Gallery(
@@ -129,7 +137,8 @@ def calibration_section(c: Collected, fw: FigureWriter, config: ReportConfig) ->
                         fw.thumbnail(
                             png,
                             f"overlay_{png.stem}",
-                            f"view {png.stem}: laser points on the image through T_CL",
+                            f"{_view_label(png.stem, views)}: laser points on the image "
+                            "through T_CL",
                             OVERLAY_WIDTH_PX,
                         )
                         for png in overlays
@@ -152,8 +161,8 @@ def _views_blocks(c: Collected, fw: FigureWriter, cal: dict[str, Any], views: An
     t_col = views.columns[0]
     t_s = (views[t_col].to_numpy(np.int64) - int(views[t_col].iloc[0])) * 1e-9
     p_cols = [f"{p}_{a} [m]" for p in ("p2", "p3", "p4") for a in ("x", "y")]
-    if all(col in views for col in p_cols):
-        p_L = views[p_cols].to_numpy(float).reshape(-1, 3, 2)
+    p_L = views[p_cols].to_numpy(float).reshape(-1, 3, 2) if set(p_cols) <= set(views) else None
+    if p_L is not None and np.isfinite(p_L).any():  # a chessboard has no p2..p4: no Fig. 7
         shares = {
             m["method"]: float(np.mean(accepted_mask(views, f"accepted_{m['method']}")))
             for m in cal["methods"]
@@ -168,14 +177,56 @@ def _views_blocks(c: Collected, fw: FigureWriter, cal: dict[str, Any], views: An
                 "method's share of accepted views (after paper Fig. 7).",
             )
         )
-    res_cols = [col for col in views.columns if "residual" in col or "rms" in col]
-    series = {col: views[col].to_numpy(float) for col in res_cols}
-    if series:
+    groups: dict[str, dict[str, np.ndarray]] = {}
+    for col in views.columns:
+        unit = _residual_unit(str(col))
+        if unit is not None and np.isfinite(views[col].to_numpy(float)).any():
+            groups.setdefault(unit, {})[str(col)] = views[col].to_numpy(float)
+    for unit, series in groups.items():
         blocks.append(
             fw.add(
-                "calibration_residuals",
-                lambda: fig.view_residuals(t_s, series, ok),
-                "Per-view residuals of the calibration.",
+                f"calibration_residuals_{unit}",
+                lambda series=series, unit=unit: fig.view_residuals(t_s, series, ok, unit),
+                f"Per-view residuals of the calibration in {RESIDUAL_UNITS[unit]}.",
             )
         )
     return blocks
+
+
+RESIDUAL_UNITS = {"px": "pixels", "m": "metres", "whitened": "whitened units (σ)"}
+"""Each residual plot holds one unit (``results.ViewOutcome.residual``): paper and hoang
+in pixels, joint a whitened RMS, checkerboard metres; the target fits are pixels."""
+_METHOD_UNITS = {"paper": "px", "hoang": "px", "joint": "whitened", "checkerboard": "m"}
+
+
+def _residual_unit(column: str) -> str | None:
+    """The unit of a residual column of ``calibration_views.csv``, ``None`` for others."""
+    if column.startswith("residual_"):
+        return _METHOD_UNITS.get(column.removeprefix("residual_"))
+    if "rms" in column and "[px]" in column:
+        return "px"
+    return None
+
+
+def _accepted_first(overlays: list[Any], views: Any) -> list[Any]:
+    """Overlays of accepted views first (in time order), then the rejected ones: the
+    gallery shows a handful, and a user wants to see the views the estimate rests on."""
+    if views is None or "accepted" not in views:
+        return overlays
+    accepted = {
+        str(t) for t, ok in zip(views[views.columns[0]], accepted_mask(views), strict=True) if ok
+    }
+    return sorted(overlays, key=lambda png: png.stem not in accepted)
+
+
+def _view_label(stem: str, views: Any) -> str:
+    """``view 3 at 20.0 s (accepted)`` rather than a raw nanosecond stamp."""
+    if views is None or "accepted" not in views or not stem.isdigit():
+        return f"view {stem}"
+    stamps = views[views.columns[0]].to_numpy(np.int64)
+    hit = np.flatnonzero(stamps == int(stem))
+    if not hit.size:
+        return f"view {stem}"
+    k = int(hit[0])
+    status = "accepted" if accepted_mask(views)[k] else f"rejected: {views['reason'].iloc[k]}"
+    return f"view {k + 1} at {(stamps[k] - stamps[0]) * 1e-9:.1f} s ({status})"

@@ -9,6 +9,7 @@ covariance).
 from __future__ import annotations
 
 from hybridnav.stages.calibrate.config import CalibrateConfig
+from hybridnav.stages.calibrate.exports import EXPORTS
 from hybridnav.stages.calibrate.stage import run
 from hybridnav.stages.contract import Stage
 
@@ -22,6 +23,7 @@ STAGE = Stage(
         "calibration_views.csv",
         "calibration_stand_poses.csv",
         "calibrate_metrics.json",
+        *EXPORTS,
     ),
     run=run,
     config_model=CalibrateConfig,
