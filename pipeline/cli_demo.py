@@ -45,7 +45,7 @@ def register(app: typer.Typer) -> None:
 
 
 class _Bar:
-    """A rich progress task behind the ``pipeline.stage.Progress`` interface."""
+    """A rich progress task behind the ``datasets.progress.Progress`` interface."""
 
     def __init__(self, progress: Any, total: int, description: str) -> None:
         self._progress = progress

@@ -85,7 +85,7 @@ def check_name(name: str, option: str) -> None:
 
 
 class _Bar:
-    """A rich progress bar behind the ``pipeline.stage.Progress`` interface."""
+    """A rich progress bar behind the ``datasets.progress.Progress`` interface."""
 
     def __init__(self, progress, total: int, description: str) -> None:
         self._progress = progress

@@ -23,7 +23,7 @@ from hybridnav.reports.document import (
     key_value_table,
 )
 from hybridnav.reports.figures import FigureWriter
-from hybridnav.reports.trajectory import read_covariances
+from hybridnav.stages.fuse.metrics import read_covariances
 
 FUSION_NOT_SHOWN = ("evaluation", "notes", "initial_state")
 """fuse_metrics.json keys left out of the report's table (shown elsewhere, or long text)."""
