@@ -104,8 +104,9 @@ def load_yaml(path: Path | str, max_bytes: int = MAX_YAML_BYTES) -> Any:
     text = read_text_limited(path, max_bytes)
     if text.startswith("%YAML:1.0"):
         text = text.split("\n", 1)[1] if "\n" in text else ""
-    loader = _OpenCVLoader(text)
+    loader: _OpenCVLoader | None = None
     try:
+        loader = _OpenCVLoader(text)  # checks the characters: may raise ReaderError
         node = loader.get_single_node()
         if node is None:
             return None
@@ -122,7 +123,8 @@ def load_yaml(path: Path | str, max_bytes: int = MAX_YAML_BYTES) -> Any:
         # Also scalars that look like dates but are not ("2001-02-30").
         raise DatasetError(path, f"invalid YAML value: {exc}") from exc
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()
 
 
 def dump_yaml(path: Path | str, data: Any) -> None:

@@ -180,3 +180,12 @@ def test_misleading_a_negative_imu_stamp_is_refused(native_copy: Path) -> None:
     csv.write_text("".join(lines))
     with pytest.raises(DatasetError, match="negative timestamp"):
         inspect_dataset(open_native(native_copy))
+
+
+def test_fuzz_found_a_control_character_in_yaml_is_one_error(tmp_path: Path) -> None:
+    # Found by hybridnav.benchmarks.fuzz_readers: PyYAML's reader raised outside the
+    # guarded block, so a stray \x0f in a sensor.yaml was a traceback.
+    path = tmp_path / "sensor.yaml"
+    path.write_text("rate_hz: 1\x0f\n")
+    with pytest.raises(DatasetError, match="invalid YAML"):
+        load_yaml(path)
