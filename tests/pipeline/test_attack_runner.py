@@ -21,7 +21,7 @@ import yaml
 from conftest import write_dataset
 from hybridnav.pipeline.cli import main
 from hybridnav.pipeline.cli_run import batch_exit_code
-from hybridnav.pipeline.errors import ConfigError, StageError
+from hybridnav.pipeline.errors import ConfigError, InputError, StageError
 from hybridnav.pipeline.runner import run_job
 from hybridnav.pipeline.workspace import MANIFEST_DIR, manifest_path, outputs_intact, read_manifest
 from hybridnav.reports.rerun_log import _flush
@@ -239,3 +239,17 @@ def test_tracebacks_simulate_into_dot_is_one_line(tmp_path, capsys, monkeypatch)
     assert main(["simulate", "navigation", ".", "--duration", "1"]) == 2
     assert "Traceback" not in capsys.readouterr().err
     assert (tmp_path / "keep.txt").exists()
+
+
+def test_misleading_calibrate_on_a_navigation_session_exits_2(make_dataset, tmp_path, capsys):
+    rc = main(["calibrate", str(make_dataset("nav")), "--out", str(tmp_path / "out")])
+    assert rc == 2 and "does not apply to nav" in capsys.readouterr().err
+
+
+def test_tracebacks_a_truncated_tum_file_is_bad_input(tmp_path) -> None:
+    from hybridnav.reports.trajectory import read_tum
+
+    path = tmp_path / "trajectory_fused.tum"
+    path.write_text("0.0 0 0 0 0 0 0 1\n0.1 0 0 0 0 0 0\n")  # the last line cut short
+    with pytest.raises(InputError, match="not a readable TUM trajectory"):
+        read_tum(path)
