@@ -141,7 +141,7 @@ def test_tracebacks_a_300_character_name_is_one_line(native_copy: Path) -> None:
 
 def _png_declaring(width: int, height: int) -> bytes:
     """A complete small PNG whose IHDR is rewritten to declare ``width`` x ``height``."""
-    ok, buf = cv2.imencode(".png", np.zeros((4, 4), np.uint8))
+    _ok, buf = cv2.imencode(".png", np.zeros((4, 4), np.uint8))
     data = bytearray(buf.tobytes())
     data[16:24] = width.to_bytes(4, "big") + height.to_bytes(4, "big")
     data[29:33] = zlib.crc32(bytes(data[12:29])).to_bytes(4, "big")
