@@ -141,7 +141,6 @@ def calibration_command(
     from hybridnav.datasets.simulate.calibration_writer import simulate_calibration
     from rich.progress import Progress
 
-    check_target(out, force)
     stand_model = stand_from_options(stand, stand_file)
     config = config_from_options(
         stand_model,
@@ -157,6 +156,7 @@ def calibration_command(
         blur_sigma=blur,
         supersample=supersample,
     )
+    check_target(out, force)  # after the options: a typo is named before the folder
     with Progress(console=_stderr, transient=True) as progress:
         path = simulate_calibration(config, out, lambda n, d: _Bar(progress, n, d))
     n_invalid = round(config.invalid_fraction * config.views)
@@ -206,9 +206,6 @@ def navigation_command(
     """Simulate a navigation session: IMU, camera and laser(s) driven through a scene."""
     from hybridnav.datasets.simulate.navigation_options import navigation_config
 
-    check_target(out, force)
-    if name is not None:
-        check_name(name, "--name")
     config = navigation_config(
         scene=scene,
         duration_s=duration,
@@ -230,6 +227,10 @@ def navigation_command(
     )
     from hybridnav.datasets.simulate.navigation import simulate_navigation
     from rich.progress import Progress
+
+    check_target(out, force)  # after the options: a typo is named before the folder
+    if name is not None:
+        check_name(name, "--name")
 
     with Progress(console=_stderr, transient=True) as progress:
         path = simulate_navigation(config, out, lambda n, d: _Bar(progress, n, d))
