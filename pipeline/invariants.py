@@ -28,7 +28,7 @@ from pathlib import Path
 from hybridnav.datasets.calibration_file import read_calibration
 from hybridnav.datasets.confine import is_inside, overlap
 from hybridnav.datasets.limits import name_problem, printable
-from hybridnav.pipeline.errors import ConfigError, HybridnavError, InputError
+from hybridnav.pipeline.errors import ConfigError, InputError
 
 Opener = Callable[[Path], object]
 """Opens a dataset (``path -> Dataset``); only its ``name`` is used here."""
@@ -85,7 +85,8 @@ def named_datasets(datasets: Sequence[Path], opener: Opener) -> list[NamedDatase
     for path in datasets:
         try:
             ds = opener(path)
-        except HybridnavError:
+        except Exception:
+            # Bad input or a bug: the dataset's own job reports it, the others run.
             continue
         name = getattr(ds, "name", None)
         if isinstance(name, str) and name_problem(name) is None:
