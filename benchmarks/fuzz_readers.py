@@ -271,6 +271,15 @@ def fuzz(cases: int, seed: int = 0, slow_s: float = 5.0) -> Tally:
         return Fuzzer(Path(tmp), slow_s).run(cases, seed)
 
 
+def _distinct(crashes: list[dict[str, str]], limit: int = 20) -> list[dict[str, str]]:
+    """The first crash of each (target, exception type), so that one frequent bug does
+    not hide the others."""
+    seen: dict[tuple[str, str], dict[str, str]] = {}
+    for crash in crashes:
+        seen.setdefault((crash["target"], crash["error"].split(":", 1)[0]), crash)
+    return list(seen.values())[:limit]
+
+
 def _commit() -> str:
     done = subprocess.run(
         ["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=False,
@@ -295,7 +304,7 @@ def main(argv: list[str] | None = None) -> int:
         "cases_per_target": tally.cases,
         "input_errors_per_target": tally.errors,
         "crashes": len(tally.crashes),
-        "crash_examples": tally.crashes[:10],
+        "crash_examples": _distinct(tally.crashes),
         "slowest_case": tally.slowest,
         "wall_s": round(time.perf_counter() - t0, 1),
     }
@@ -313,7 +322,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"cases tried: {total} {tally.cases}")
     print(f"refused with one InputError: {sum(tally.errors.values())}")
     print(f"crashes: {len(tally.crashes)}")
-    for crash in tally.crashes[:5]:
+    for crash in _distinct(tally.crashes):
         print(f"  {crash['target']}: {crash['error']}  <- {crash['input'][:120]}")
     print(f"slowest case: {tally.slowest}")
     print(f"wrote {args.out}")

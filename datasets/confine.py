@@ -24,8 +24,8 @@ def resolved(path: Path) -> Path | None:
     (a symlink loop, a component that cannot be read)."""
     try:
         return path.resolve()
-    except (OSError, RuntimeError):
-        # Python 3.11 raises RuntimeError for a symlink loop.
+    except (OSError, RuntimeError, ValueError):
+        # Python 3.11 raises RuntimeError for a symlink loop, ValueError for a NUL byte.
         return None
 
 

@@ -114,6 +114,9 @@ def _parse(path: Path, lines: list[str], first: int, n_columns: int, text: bool)
     if text_block.count(",") != len(lines) * (n_columns - 1):
         _check_fields(path, lines, first, n_columns)
     if text:
+        # Per line: the block's comma total can balance a line without a comma
+        # against one with two (found by the fuzzer).
+        _check_fields(path, lines, first, n_columns)
         return _parse_text(path, lines, first, n_columns)
     dtype = np.dtype([("t", "<i8"), ("v", "<f8", (n_columns - 1,))])
     try:

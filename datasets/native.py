@@ -14,6 +14,7 @@ users expect one bad record in thousands to be left out and counted.
 
 from __future__ import annotations
 
+import tokenize
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -24,6 +25,7 @@ from hybridnav.datasets.csvio import read_csv_blocks
 from hybridnav.datasets.dataset import Dataset, Skip
 from hybridnav.datasets.groundtruth import read_ground_truth
 from hybridnav.datasets.images import image_file_problem, read_image_file
+from hybridnav.datasets.limits import printable
 from hybridnav.datasets.records import CameraFrame, ImuSample, LaserScan
 from hybridnav.datasets.sensors import (
     CameraConfig,
@@ -136,7 +138,8 @@ def _imu_stream(ds: Dataset, folder: Path) -> Callable[[], Iterator[ImuSample]]:
 def _load_npy(path: Path) -> np.ndarray:
     try:
         return np.load(path, mmap_mode="r", allow_pickle=False)
-    except (ValueError, OSError, EOFError) as exc:
+    except (ValueError, OSError, EOFError, SyntaxError, tokenize.TokenError) as exc:
+        # numpy parses the header with ``ast``/``tokenize``: a mangled one raises those.
         raise DatasetError(path, f"not a readable .npy file ({exc})") from exc
 
 
@@ -217,6 +220,9 @@ def resolve_inside(root: Path, csv_path: Path, name: str, line: int) -> Path:
     dataset are all refused: a dataset is untrusted input and must not make
     hybridnav read files elsewhere.
     """
+    if not name.isprintable():
+        shown = printable(name, 80)
+        raise DatasetError(csv_path, f"filename '{shown}' holds control characters", f"line {line}")
     candidate = Path(name)
     if name == "" or candidate.is_absolute() or ".." in candidate.parts:
         raise DatasetError(

@@ -189,3 +189,30 @@ def test_fuzz_found_a_control_character_in_yaml_is_one_error(tmp_path: Path) -> 
     path.write_text("rate_hz: 1\x0f\n")
     with pytest.raises(DatasetError, match="invalid YAML"):
         load_yaml(path)
+
+
+def test_fuzz_found_a_camera_csv_line_without_a_comma_is_one_error(native_copy: Path) -> None:
+    # Found by the fuzzer: "x\n1,a,b\n" balanced the block's comma count.
+    csv = native_copy / "cam0" / "data.csv"
+    lines = csv.read_text().splitlines(keepends=True)
+    csv.write_text(lines[0] + "100\n" + "200,a.png,b\n" + "".join(lines[1:]))
+    with pytest.raises(DatasetError, match="fields"):
+        inspect_dataset(open_native(native_copy))
+
+
+def test_fuzz_found_a_nul_byte_in_an_image_name_is_one_error(native_copy: Path) -> None:
+    csv = native_copy / "cam0" / "data.csv"
+    lines = csv.read_text().splitlines(keepends=True)
+    lines[1] = lines[1].split(",")[0] + ",a\x00.png\n"
+    csv.write_text("".join(lines))
+    with pytest.raises(DatasetError, match="control characters"):
+        inspect_dataset(open_native(native_copy))
+
+
+def test_fuzz_found_a_mangled_npy_header_is_one_error(native_copy: Path) -> None:
+    path = native_copy / "scan0" / "ranges.npy"
+    data = path.read_bytes()
+    header_end = data.index(b"\n")
+    path.write_bytes(data[:20] + b"(" + data[21 : header_end - 10] + data[header_end - 10 :])
+    with pytest.raises(DatasetError, match=r"\.npy"):
+        open_native(native_copy)
