@@ -141,7 +141,7 @@ def test_tracebacks_a_300_character_name_is_one_line(native_copy: Path) -> None:
 
 def _png_declaring(width: int, height: int) -> bytes:
     """A complete small PNG whose IHDR is rewritten to declare ``width`` x ``height``."""
-    ok, buf = cv2.imencode(".png", np.zeros((4, 4), np.uint8))
+    _ok, buf = cv2.imencode(".png", np.zeros((4, 4), np.uint8))
     data = bytearray(buf.tobytes())
     data[16:24] = width.to_bytes(4, "big") + height.to_bytes(4, "big")
     data[29:33] = zlib.crc32(bytes(data[12:29])).to_bytes(4, "big")
@@ -180,3 +180,39 @@ def test_misleading_a_negative_imu_stamp_is_refused(native_copy: Path) -> None:
     csv.write_text("".join(lines))
     with pytest.raises(DatasetError, match="negative timestamp"):
         inspect_dataset(open_native(native_copy))
+
+
+def test_fuzz_found_a_control_character_in_yaml_is_one_error(tmp_path: Path) -> None:
+    # Found by hybridnav.benchmarks.fuzz_readers: PyYAML's reader raised outside the
+    # guarded block, so a stray \x0f in a sensor.yaml was a traceback.
+    path = tmp_path / "sensor.yaml"
+    path.write_text("rate_hz: 1\x0f\n")
+    with pytest.raises(DatasetError, match="invalid YAML"):
+        load_yaml(path)
+
+
+def test_fuzz_found_a_camera_csv_line_without_a_comma_is_one_error(native_copy: Path) -> None:
+    # Found by the fuzzer: "x\n1,a,b\n" balanced the block's comma count.
+    csv = native_copy / "cam0" / "data.csv"
+    lines = csv.read_text().splitlines(keepends=True)
+    csv.write_text(lines[0] + "100\n" + "200,a.png,b\n" + "".join(lines[1:]))
+    with pytest.raises(DatasetError, match="fields"):
+        inspect_dataset(open_native(native_copy))
+
+
+def test_fuzz_found_a_nul_byte_in_an_image_name_is_one_error(native_copy: Path) -> None:
+    csv = native_copy / "cam0" / "data.csv"
+    lines = csv.read_text().splitlines(keepends=True)
+    lines[1] = lines[1].split(",")[0] + ",a\x00.png\n"
+    csv.write_text("".join(lines))
+    with pytest.raises(DatasetError, match="control characters"):
+        inspect_dataset(open_native(native_copy))
+
+
+def test_fuzz_found_a_mangled_npy_header_is_one_error(native_copy: Path) -> None:
+    path = native_copy / "scan0" / "ranges.npy"
+    data = path.read_bytes()
+    header_end = data.index(b"\n")
+    path.write_bytes(data[:20] + b"(" + data[21 : header_end - 10] + data[header_end - 10 :])
+    with pytest.raises(DatasetError, match=r"\.npy"):
+        open_native(native_copy)
