@@ -130,7 +130,7 @@ def _no_laser(ctx: StageContext, config: MapConfig) -> None:
     """A session without any laser (KITTI IMU + GPS): an empty map, said so in the metrics
     and the notes, so the report and recording of the navigation still get written."""
     why = "the dataset has no laser: nothing to map"
-    ctx.notes.append(f"map: {why}")
+    ctx.notes.append(why)
     empty = MapCloud(np.zeros((0, 3)), np.zeros((0, 3), np.uint8), np.zeros(0, bool))
     write_ply(ctx.work_dir / "map.ply", empty)
     metrics = {

@@ -75,7 +75,8 @@ def test_run_reproduces_the_075_m_rmse_on_unused_fixes(clean: Path) -> None:
         assert (clean / name).stat().st_size > 0, name
     assert json.loads((clean / "map_metrics.json").read_text())["points"] == 0
     md = (clean / "report.md").read_text()
-    assert f"| gnss.rmse_unused_m | {gnss['rmse_unused_m']:.3g} |" in md
+    shown = re.search(r"^\| gnss\.rmse_unused_m \| ([\d.]+) \|", md, re.M)
+    assert shown is not None and abs(float(shown.group(1)) - gnss["rmse_unused_m"]) < 1e-3
     # Without a truth the section says what it can: path length, no "truth" in the caption.
     assert "Top view of the fused and the IMU-only trajectories." in md
     length = float(re.search(r"^\| fused \| ([\d.]+) \|", md, re.M).group(1))
