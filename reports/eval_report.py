@@ -10,18 +10,27 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from hybridnav.pipeline.atomic import write_text
 from hybridnav.reports import html, markdown
 from hybridnav.reports.document import Document, Paragraph, Section, Table
 from hybridnav.reports.eval_trajectories import EvalResult, EvalSettings
-from hybridnav.reports.figures import COLORS, FigureWriter, _figure
+from hybridnav.reports.figures import COLORS, FigureWriter
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 EVAL_FILES = ("eval.json", "eval.md", "eval.html")
 STAT_KEYS = ("rmse", "mean", "median", "std", "min", "max")
 DPI = 110
+
+
+def _figure(width: float, height: float, **kw: Any) -> tuple[Figure, Any]:
+    """A figure on an Agg canvas (no pyplot state), as ``reports.figures`` draws them."""
+    fig = Figure(figsize=(width, height), layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig, fig.subplots(**kw)
 
 
 def _paths(res: EvalResult) -> Figure:
