@@ -120,15 +120,11 @@ def run(
         raise ConfigError(
             "--trajectory-format", f"{trajectory_format!r} is not tum, kitti or euroc"
         )
-<<<<<<< HEAD
-    selected = parse_stages(stages)
-=======
     if not any(Path(d).exists() for d in datasets):  # say so before loading the stages
         from hybridnav.datasets.errors import DatasetError
 
         raise DatasetError(datasets[0], "dataset not found")
-    selected = [s.strip() for s in stages.split(",") if s.strip()] if stages else None
->>>>>>> interop
+    selected = parse_stages(stages)
     results = execute(
         datasets,
         out,
