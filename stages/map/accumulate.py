@@ -1,9 +1,10 @@
 """Laser beams placed in the world along a trajectory, each at its own time.
 
 Scans stream in; every beam is transformed with the body pose interpolated at
-that beam's time (de-skewing), then blocks of scans are averaged into voxels
-with open3d, so that memory grows with the size of the map, not with the
-length of the session.  Each voxel keeps the mean time of its points, which the
+that beam's time (de-skewing), then blocks of scans are added to a tiled voxel
+hash of running sums (``voxels.VoxelHash``), so that memory grows with the area
+the vehicle covers in a short while, not with the size of the map or the length
+of the session.  Each voxel keeps the mean time of its points, which the
 colouring uses to find the camera frames that saw it.
 """
 
@@ -13,13 +14,13 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-import open3d as o3d
 from hybridnav.datasets.dataset import Dataset
 from hybridnav.datasets.geometry import transform_points
 from hybridnav.datasets.pose_track import PoseTrack
 from hybridnav.datasets.records import LaserScan
 from hybridnav.pipeline.stage import Progress
 from hybridnav.stages.map.shadows import veiling_mask
+from hybridnav.stages.map.voxels import VoxelHash
 
 
 @dataclass
@@ -37,26 +38,12 @@ class LaserStats:
 
 @dataclass
 class Accumulated:
-    """Voxel-averaged world points of every laser, with their mean observation time."""
+    """Voxel sums of every laser's world points and observation times (``voxels``)."""
 
-    points_W: np.ndarray
-    """(N, 3) float64."""
-    t_rel_s: np.ndarray
-    """(N,) mean time of each voxel's beams, seconds after ``t0_ns``."""
+    voxels: VoxelHash
+    """Times in it are seconds after ``t0_ns``."""
     t0_ns: int
     stats: dict[str, LaserStats] = field(default_factory=dict)
-
-
-def voxel_average(
-    points: np.ndarray, t_rel_s: np.ndarray, voxel_size: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """open3d voxel down-sampling of points and their times (both averaged per voxel)."""
-    if len(points) == 0:
-        return np.zeros((0, 3)), np.zeros(0)
-    cloud = o3d.t.geometry.PointCloud(o3d.core.Tensor(np.ascontiguousarray(points, np.float64)))
-    cloud.point.time = o3d.core.Tensor(np.ascontiguousarray(t_rel_s, np.float64).reshape(-1, 1))
-    down = cloud.voxel_down_sample(voxel_size)
-    return down.point.positions.numpy(), down.point.time.numpy().ravel().astype(float)
 
 
 @dataclass(frozen=True)
@@ -108,7 +95,7 @@ def accumulate(
     dataset: Dataset,
     mounts: dict[str, np.ndarray],
     track: PoseTrack,
-    voxel_size: float,
+    voxels: VoxelHash,
     chunk_scans: int,
     beams: BeamFilter,
     progress: Callable[[int, str], Progress],
@@ -119,15 +106,13 @@ def accumulate(
         dataset: the navigation session.
         mounts: lasers to use and their placement on the body.
         track: ``T_W_B`` over time (interpolated at every beam time).
-        voxel_size: voxel edge of the intermediate averaging, metres.
-        chunk_scans: scans per intermediate voxel pass.
+        voxels: the (empty) voxel hash the beams are added to.
+        chunk_scans: scans placed per block added to the hash.
         beams: which returns are used.
         progress: progress factory (one step per scan).
     """
     t0_ns = track.span_ns[0]
     stats = {name: LaserStats() for name in mounts}
-    parts_p: list[np.ndarray] = []
-    parts_t: list[np.ndarray] = []
     block = _Block()
 
     def flush() -> None:
@@ -135,10 +120,7 @@ def accumulate(
         if len(t_ns) == 0:
             return
         R, p = track.at(t_ns)
-        p_W = R.apply(p_B) + p
-        vp, vt = voxel_average(p_W, (t_ns - t0_ns) * 1e-9, voxel_size)
-        parts_p.append(vp)
-        parts_t.append(vt)
+        voxels.add(R.apply(p_B) + p, (t_ns - t0_ns) * 1e-9)
 
     total = sum(dataset.record_counts.get(name, 0) for name in mounts)
     bar = progress(total, "map: placing laser beams")
@@ -161,7 +143,4 @@ def accumulate(
         bar.advance()
     flush()
     bar.close()
-    if not parts_p:
-        return Accumulated(np.zeros((0, 3)), np.zeros(0), t0_ns, stats)
-    points, t_rel = voxel_average(np.concatenate(parts_p), np.concatenate(parts_t), voxel_size)
-    return Accumulated(points, t_rel, t0_ns, stats)
+    return Accumulated(voxels, t0_ns, stats)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,21 +24,6 @@ class MapCloud:
     """(N,) bool."""
 
 
-def remove_outliers(points: np.ndarray, neighbors: int, std_ratio: float) -> np.ndarray:
-    """Mask of the points open3d's statistical outlier filter keeps.
-
-    The legacy ``PointCloud.remove_statistical_outlier`` is used: the same filter as the
-    tensor API's, 1.5x faster on a 10^6-point map here.
-    """
-    if len(points) <= neighbors:
-        return np.ones(len(points), bool)
-    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, np.float64)))
-    _, kept = cloud.remove_statistical_outlier(neighbors, std_ratio)
-    keep = np.zeros(len(points), bool)
-    keep[np.asarray(kept, dtype=np.int64)] = True
-    return keep
-
-
 def write_ply(path: Path, cloud: MapCloud) -> None:
     """``map.ply``: binary PLY, ``x y z`` (double), ``red green blue`` and ``colored`` (uchar).
 
@@ -49,6 +35,56 @@ def write_ply(path: Path, cloud: MapCloud) -> None:
     pc.point.colored = o3d.core.Tensor(cloud.colored.astype(np.uint8).reshape(-1, 1))
     if not o3d.t.io.write_point_cloud(str(path), pc, write_ascii=False):
         raise OSError(f"{path}: open3d could not write the cloud")
+
+
+PLY_VERTEX = np.dtype(
+    [("x", "<f8"), ("y", "<f8"), ("z", "<f8")]
+    + [(name, "u1") for name in ("red", "green", "blue", "colored")]
+)
+"""One vertex of ``map.ply`` as ``write_ply`` lays it out (binary little endian)."""
+
+
+def ply_header(vertices: int) -> bytes:
+    """The header of a ``map.ply`` of ``vertices`` points (the layout of ``PLY_VERTEX``)."""
+    lines = ["ply", "format binary_little_endian 1.0", f"element vertex {vertices}"]
+    lines += [f"property {'double' if k == 'f8' else 'uchar'} {name}" for name, k in
+              ((n, PLY_VERTEX[n].str[1:]) for n in PLY_VERTEX.names)]  # fmt: skip
+    return ("\n".join([*lines, "end_header"]) + "\n").encode("ascii")
+
+
+def ply_records(cloud: MapCloud) -> bytes:
+    """The vertex bytes of ``cloud`` (``PLY_VERTEX`` rows)."""
+    rows = np.empty(len(cloud.points_W), PLY_VERTEX)
+    for k, axis in enumerate("xyz"):
+        rows[axis] = cloud.points_W[:, k]
+    for k, name in enumerate(("red", "green", "blue")):
+        rows[name] = cloud.rgb[:, k]
+    rows["colored"] = cloud.colored
+    return rows.tobytes()
+
+
+class PlyStream:
+    """A PLY written part by part: vertices go to ``<path>.body`` as they come, and
+    ``close`` writes the header (which must hold the count) and copies the body after
+    it, so the cloud never has to be in memory whole."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.body = path.with_name(path.name + ".body")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._fh = open(self.body, "wb")  # noqa: SIM115 (closed in close)
+        self.vertices = 0
+
+    def write(self, cloud: MapCloud) -> None:
+        self._fh.write(ply_records(cloud))
+        self.vertices += len(cloud.points_W)
+
+    def close(self) -> None:
+        self._fh.close()
+        with open(self.path, "wb") as out, open(self.body, "rb") as body:
+            out.write(ply_header(self.vertices))
+            shutil.copyfileobj(body, out, 1 << 22)
+        self.body.unlink()
 
 
 def read_ply(path: Path) -> MapCloud:

@@ -16,7 +16,6 @@ taking the pole's colour.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 import cv2
@@ -25,7 +24,6 @@ from hybridnav.datasets.geometry import invert_T
 from hybridnav.datasets.pose_track import PoseTrack
 from hybridnav.datasets.records import CameraFrame
 from hybridnav.datasets.sensors import CameraConfig
-from hybridnav.pipeline.stage import Progress
 from hybridnav.stages.map.config import MapConfig
 
 NEAR_M = 0.1
@@ -178,73 +176,59 @@ def sample_rgb(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
     return vals[:, ::-1].astype(np.uint8)
 
 
-def colorize(
-    points_W: np.ndarray,
-    t_ns: np.ndarray,
-    frames: Iterable[CameraFrame],
-    camera: CameraConfig,
-    track: PoseTrack,
-    config: MapConfig,
-    progress: Callable[[int, str], Progress],
-    frame_count: int = 0,
-) -> tuple[np.ndarray, np.ndarray, ColorStats]:
-    """Colour of every map point from the frame nearest in time in which it is visible.
+class FrameColorizer:
+    """Colours a window of map points from one camera frame at a time.
 
-    Args:
-        points_W: (N, 3) map points.
-        t_ns: (N,) observation time of each point.
-        frames: the camera's frames in time order.
-        camera: the camera's config (intrinsics, lens, ``T_BS``).
-        track: ``T_W_B`` over time.
-        config: the map config (windows, z-buffer, tolerances).
-        progress: progress factory (one step per frame).
-        frame_count: number of frames, for the progress bar (0 when unknown).
-
-    Returns:
-        (N, 3) uint8 RGB, (N,) mask of coloured points, and counts.
+    The caller holds the points observed near the frames being processed, sorted by
+    time (``pts``, ``t_sorted``), with their colour and the time distance of the frame
+    that gave it (``rgb``, ``best_dt``); ``apply`` updates those in place.  A point takes
+    the colour of the frame nearest in time within ``color_max_dt_s`` in which it is
+    visible; the z-buffer is made of the window's points observed within
+    ``occluder_window_s`` of the frame and tested only on the points it could colour.
     """
-    order = np.argsort(t_ns, kind="stable")
-    pts = np.ascontiguousarray(points_W[order], np.float32)
-    t_sorted = t_ns[order]
-    n = len(pts)
-    rgb = np.zeros((n, 3), np.uint8)
-    best_dt = np.full(n, np.inf)
-    T_B_C = np.asarray(camera.T_BS)
-    w, h = camera.resolution
-    bounds = normalised_bounds(camera)
-    stats = ColorStats()
-    max_dt = round(config.color_max_dt_s * 1e9)
-    occ_dt = max(round(config.occluder_window_s * 1e9), max_dt)
-    bar = progress(frame_count, "map: colouring from the camera")
-    for k, frame in enumerate(frames):
-        bar.advance()
-        if k % config.color_frame_stride:
-            continue
-        if not track.covers(np.array([frame.t_ns]))[0]:
-            stats.frames_outside_trajectory += 1
-            continue
-        lo, hi = np.searchsorted(t_sorted, [frame.t_ns - occ_dt, frame.t_ns + occ_dt + 1])
+
+    def __init__(self, camera: CameraConfig, track: PoseTrack, config: MapConfig) -> None:
+        self.camera, self.track, self.config = camera, track, config
+        self.T_B_C = np.asarray(camera.T_BS)
+        self.bounds = normalised_bounds(camera)
+        self.max_dt = round(config.color_max_dt_s * 1e9)
+        self.occ_dt = max(round(config.occluder_window_s * 1e9), self.max_dt)
+        """Points a frame's z-buffer is made of: observed within this of its time (ns)."""
+        self.stats = ColorStats()
+
+    def apply(
+        self,
+        frame: CameraFrame,
+        pts: np.ndarray,
+        t_sorted: np.ndarray,
+        rgb: np.ndarray,
+        best_dt: np.ndarray,
+    ) -> None:
+        """Colour the points of the window ``pts`` (float32, sorted by ``t_sorted``, ns)
+        that ``frame`` sees better (nearer in time) than any frame so far."""
+        config = self.config
+        if not self.track.covers(np.array([frame.t_ns]))[0]:
+            self.stats.frames_outside_trajectory += 1
+            return
+        lo, hi = np.searchsorted(t_sorted, [frame.t_ns - self.occ_dt, frame.t_ns + self.occ_dt + 1])
         if hi <= lo:
-            continue
-        T_C_W = invert_T(track.poses_at(np.array([frame.t_ns]))[0] @ T_B_C)
-        proj = project(camera, bounds, T_C_W, pts[lo:hi], config.color_max_depth_m)
+            return
+        T_C_W = invert_T(self.track.poses_at(np.array([frame.t_ns]))[0] @ self.T_B_C)
+        proj = project(self.camera, self.bounds, T_C_W, pts[lo:hi], config.color_max_depth_m)
         index = proj.index + lo
         dt = np.abs(t_sorted[index] - frame.t_ns).astype(float)
-        wanted = (dt <= max_dt) & (dt < best_dt[index])
+        wanted = (dt <= self.max_dt) & (dt < best_dt[index])
         if not np.any(wanted):
-            continue
-        zbuf = zbuffer(proj, (h, w), camera.intrinsics[0], config.voxel_size_m, config)
-        seen = visible(proj, zbuf, config)
-        stats.hidden += int(np.count_nonzero(wanted & ~seen))
-        take = wanted & seen
-        if not np.any(take):
-            continue
-        idx = index[take]
-        rgb[idx] = sample_rgb(frame.image(), proj.uv[take])
-        best_dt[idx] = dt[take]
-        stats.frames_used += 1
-    inverse = np.empty_like(order)
-    inverse[order] = np.arange(n)
-    rgb, best_dt = rgb[inverse], best_dt[inverse]
-    bar.close()
-    return rgb, np.isfinite(best_dt), stats
+            return
+        w, h = self.camera.resolution
+        zbuf = zbuffer(proj, (h, w), self.camera.intrinsics[0], config.voxel_size_m, config)
+        sel = np.flatnonzero(wanted)
+        candidates = Projection(index[sel], proj.uv[sel], proj.depth[sel])
+        seen = visible(candidates, zbuf, config)
+        self.stats.hidden += int(np.count_nonzero(~seen))
+        if not np.any(seen):
+            return
+        idx = candidates.index[seen]
+        rgb[idx] = sample_rgb(frame.image(), candidates.uv[seen])
+        best_dt[idx] = dt[sel[seen]]
+        self.stats.frames_used += 1

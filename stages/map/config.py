@@ -67,3 +67,15 @@ class MapConfig(BaseModel):
     """Absolute part of the visibility tolerance (noise, voxel size, grazing surfaces)."""
     uncolored_rgb: tuple[int, int, int] = (160, 160, 160)
     """RGB written for points no camera image coloured (the ``colored`` property is 0)."""
+    tile_m: float = Field(25.6, gt=0.0)
+    """Edge of the square tiles (x, y) the voxel hash is grouped in, the unit that goes to
+    disk when the vehicle has left it and the unit of the tiled output (docs/throughput.md)."""
+    tile_idle_s: float = Field(30.0, gt=0.0)
+    """A tile no beam has reached for this many seconds of data is written to disk (read
+    back if the vehicle returns): memory is the tiles of the last half minute, not the map."""
+    slab_s: float = Field(10.0, gt=0.0)
+    """Points are coloured and written in slabs of this many seconds of observation time;
+    the slabs within the z-buffer window of the current frame are in memory."""
+    tiled_output: bool = False
+    """Also write the map as one PLY per tile under ``tiles/`` with ``tiles/index.json``
+    (file, tile bounds, points), for maps too big to open as one file."""

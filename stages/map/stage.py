@@ -14,6 +14,9 @@ it, the map analogue of the aligned ATE.
 from __future__ import annotations
 
 import json
+import math
+import shutil
+from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
 import numpy as np
@@ -21,18 +24,30 @@ from evo.core.geometry import umeyama_alignment
 from hybridnav.datasets.calibration_file import read_calibration
 from hybridnav.datasets.groundtruth import StateTrajectory
 from hybridnav.datasets.pose_track import PoseTrack
+from hybridnav.datasets.records import CameraFrame
 from hybridnav.pipeline.errors import ConfigError, DatasetError, StageError
-from hybridnav.pipeline.stage import StageContext
+from hybridnav.pipeline.stage import Progress, StageContext
 from hybridnav.stages.map.accumulate import Accumulated, BeamFilter, accumulate
-from hybridnav.stages.map.cloud import MapCloud, mesh_distance, remove_outliers, write_ply
-from hybridnav.stages.map.colorize import ColorStats, colorize
+from hybridnav.stages.map.cloud import PlyStream, mesh_distance
+from hybridnav.stages.map.colorize import FrameColorizer
 from hybridnav.stages.map.config import MapConfig
 from hybridnav.stages.map.extrinsics import laser_mounts
+from hybridnav.stages.map.stream import (
+    TILES,
+    MapSummary,
+    MapWriter,
+    Slabs,
+    TileOutput,
+    split_outliers,
+)
+from hybridnav.stages.map.voxels import VoxelHash
 
 HISTOGRAM_BINS = 40
 ALIGN_STEP_NS = 500_000_000
 """The mapped trajectory and the truth are compared every 0.5 s for the alignment (the
 fuse stage's keyframe interval, at which its aligned ATE is computed)."""
+SPILL = ".spill"
+"""Folder (in the stage's work folder, removed at the end) of the tiles and slabs on disk."""
 
 
 def _mounts(ctx: StageContext, config: MapConfig) -> dict[str, np.ndarray]:
@@ -71,59 +86,72 @@ def _distance_metrics(distances: np.ndarray, range_sigma: float) -> dict[str, An
     }
 
 
-def _aligned_to_truth(
-    points_W: np.ndarray, track: PoseTrack, truth: StateTrajectory
-) -> np.ndarray | None:
-    """The map moved by the SE(3) (Umeyama on positions, no scale, as evo aligns for the
-    ATE) that best lays the mapped trajectory onto the truth; None without overlap."""
+def _alignment(
+    track: PoseTrack, truth: StateTrajectory
+) -> Callable[[np.ndarray], np.ndarray] | None:
+    """The SE(3) (Umeyama on positions, no scale, as evo aligns for the ATE) that best lays
+    the mapped trajectory onto the truth, as a function of points; None without overlap."""
     t0, t1 = track.span_ns
     t = np.arange(max(t0, int(truth.t_ns[0])), min(t1, int(truth.t_ns[-1])) + 1, ALIGN_STEP_NS)
     if t.size < 3:
         return None
     _, p_est = track.at(t)
     R, shift, _ = umeyama_alignment(p_est.T, truth.poses_at(t)[:, :3, 3].T)
-    return points_W @ R.T + shift
+    return lambda points_W: points_W @ R.T + shift
 
 
 def _metrics(
     ctx: StageContext,
     config: MapConfig,
     acc: Accumulated,
-    cloud: MapCloud,
-    color: ColorStats | None,
-    track: PoseTrack,
+    summary: MapSummary,
 ) -> dict[str, Any]:
     ds = ctx.dataset
     sigma = max((ds.lasers[n].range_sigma for n in acc.stats), default=0.0)
+    color = summary.color
     metrics: dict[str, Any] = {
         "trajectory": config.trajectory_file,
         "voxel_size_m": config.voxel_size_m,
-        "points": len(cloud.points_W),
-        "points_before_outlier_filter": len(acc.points_W),
-        "colored_points": int(np.count_nonzero(cloud.colored)),
-        "colored_fraction": _number(np.mean(cloud.colored)) if len(cloud.colored) else None,
+        "points": summary.points,
+        "points_before_outlier_filter": summary.before_filter,
+        "colored_points": summary.colored,
+        "colored_fraction": summary.colored / summary.points if summary.points else None,
         "lasers": {n: vars(s) for n, s in acc.stats.items()},
         "range_sigma_m": sigma,
         "color": None if color is None else vars(color),
-        "extent_m": (
-            (cloud.points_W.max(axis=0) - cloud.points_W.min(axis=0)).tolist()
-            if len(cloud.points_W)
-            else None
-        ),
+        "extent_m": (summary.hi - summary.lo).tolist() if summary.points else None,
         "distance_to_world": None,
         "distance_to_world_aligned": None,
+        "tiles": summary.tiles if config.tiled_output else None,
+        "peak_voxels_in_memory": summary.peak_voxels,
+        "peak_points_colouring_window": summary.peak_slab_points,
     }
-    gt = ds.ground_truth
-    world = gt.world_ply if gt is not None else None
-    if world is not None and len(cloud.points_W):
-        distance = mesh_distance(world)
-        metrics["distance_to_world"] = _distance_metrics(distance(cloud.points_W), sigma)
-        aligned = None
-        if gt is not None and gt.states is not None and len(gt.states) > 1:
-            aligned = _aligned_to_truth(cloud.points_W, track, gt.states)
-        if aligned is not None:
-            metrics["distance_to_world_aligned"] = _distance_metrics(distance(aligned), sigma)
+    if summary.distances:
+        distances = np.concatenate(summary.distances).astype(float)
+        metrics["distance_to_world"] = _distance_metrics(distances, sigma)
+    if summary.distances_aligned:
+        aligned = np.concatenate(summary.distances_aligned).astype(float)
+        metrics["distance_to_world_aligned"] = _distance_metrics(aligned, sigma)
     return metrics
+
+
+def _writer(ctx: StageContext, config: MapConfig, acc: Accumulated, track: PoseTrack) -> MapWriter:
+    """Pass 1 of ``stream`` run, and the writer of pass 2 set up (truth, tiles)."""
+    slabs = Slabs(ctx.work_dir / SPILL / "slabs", config.slab_s)
+    stats = split_outliers(acc.voxels, slabs, config.outlier_neighbors, ctx.progress)
+    keep_all = stats.n + 1 <= config.outlier_neighbors
+    threshold = math.inf if keep_all else stats.threshold(config.outlier_std_ratio)
+    gt = ctx.dataset.ground_truth
+    world = gt.world_ply if gt is not None else None
+    distance = mesh_distance(world) if world is not None else None
+    align = None
+    if distance is not None and gt is not None and gt.states is not None and len(gt.states) > 1:
+        align = _alignment(track, gt.states)
+    tiles = TileOutput(ctx.work_dir / TILES, acc.voxels.tile_m) if config.tiled_output else None
+    return MapWriter(
+        config, acc.t0_ns, slabs, threshold, keep_all,
+        PlyStream(ctx.work_dir / "map.ply"), tiles, distance, align,
+    )  # fmt: skip
 
 
 def run(ctx: StageContext) -> None:
@@ -134,11 +162,14 @@ def run(ctx: StageContext) -> None:
     ds = ctx.dataset
     track = PoseTrack.read_tum(ctx.out_dir / config.trajectory_file)
     mounts = _mounts(ctx, config)
+    voxels = VoxelHash(
+        config.voxel_size_m, config.tile_m, config.tile_idle_s, ctx.work_dir / SPILL / "voxels"
+    )
     acc = accumulate(
         ds,
         mounts,
         track,
-        config.voxel_size_m,
+        voxels,
         config.chunk_scans,
         BeamFilter(
             config.min_range_m, np.radians(config.veil_min_angle_deg), config.veil_neighbors
@@ -148,32 +179,25 @@ def run(ctx: StageContext) -> None:
     for name, st in acc.stats.items():
         if st.outside_trajectory:
             ctx.notes.append(f"{name}: {st.outside_trajectory} returns outside the trajectory")
-    keep = remove_outliers(acc.points_W, config.outlier_neighbors, config.outlier_std_ratio)
-    points, t_rel = acc.points_W[keep], acc.t_rel_s[keep]
-    order = np.lexsort((points[:, 2], points[:, 1], points[:, 0], t_rel))
-    points, t_rel = points[order], t_rel[order]
-    rgb = np.tile(np.asarray(config.uncolored_rgb, np.uint8), (len(points), 1))
-    colored = np.zeros(len(points), bool)
-    stats: ColorStats | None = None
+    writer = _writer(ctx, config, acc, track)
     if not config.color:
         ctx.notes.append("map colouring switched off")
     elif config.camera not in ds.cameras:
         ctx.notes.append(f"no camera {config.camera}: the map is uncoloured")
     else:
-        t_ns = acc.t0_ns + np.round(t_rel * 1e9).astype(np.int64)
-        cam_rgb, colored, stats = colorize(
-            points,
-            t_ns,
-            ds.frames(config.camera),
-            ds.cameras[config.camera],
-            track,
-            config,
-            ctx.progress,
-            ds.record_counts.get(config.camera, 0),
-        )
-        rgb[colored] = cam_rgb[colored]
-    cloud = MapCloud(points, rgb, colored)
-    write_ply(ctx.work_dir / "map.ply", cloud)
-    metrics = _metrics(ctx, config, acc, cloud, stats, track)
+        colorizer = FrameColorizer(ds.cameras[config.camera], track, config)
+        bar = ctx.progress(ds.record_counts.get(config.camera, 0), "map: colouring from the camera")
+        writer.colour(_counted(ds.frames(config.camera), bar), colorizer, config.color_frame_stride)
+        bar.close()
+    summary = writer.close()
+    summary.peak_voxels = acc.voxels.peak_voxels
+    shutil.rmtree(ctx.work_dir / SPILL, ignore_errors=True)
+    metrics = _metrics(ctx, config, acc, summary)
     text = json.dumps(metrics, indent=2, allow_nan=False) + "\n"
     (ctx.work_dir / "map_metrics.json").write_text(text, encoding="utf-8")
+
+
+def _counted(frames: Iterable[CameraFrame], bar: Progress) -> Iterator[CameraFrame]:
+    for frame in frames:
+        bar.advance()
+        yield frame

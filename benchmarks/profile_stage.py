@@ -1,0 +1,64 @@
+"""Profile one stage of one finished run in this process, with cProfile.
+
+Usage: ``.venv/bin/python -m hybridnav.benchmarks.profile_stage DATASET OUT STAGE
+[--config FILE] [--calibration FILE] [--top N] [--stats FILE]``
+
+``OUT/<dataset>/`` must hold the outputs of the stages before ``STAGE`` (a finished
+``hybridnav run``); the stage writes into a temporary folder, so the run is left as
+it is.  Prints the wall time and the ``--top`` functions by cumulative and by own
+time: where a stage's time goes (docs/throughput.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import io
+import os
+import pstats
+import tempfile
+import time
+from pathlib import Path
+
+from hybridnav.pipeline.config import load_run_config, run_config_model
+from hybridnav.pipeline.registry import STAGES, load_object
+from hybridnav.pipeline.stage import StageContext
+from hybridnav.stages.ingest import open_for_run
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("dataset", type=Path)
+    parser.add_argument("out", type=Path, help="the OUT folder of a finished run")
+    parser.add_argument("stage", choices=list(STAGES))
+    parser.add_argument("--config", type=Path, default=None)
+    parser.add_argument("--calibration", type=Path, default=None)
+    parser.add_argument("--top", type=int, default=25)
+    parser.add_argument("--stats", type=Path, default=None, help="write the pstats here")
+    args = parser.parse_args()
+    stages = {name: load_object(spec) for name, spec in STAGES.items()}
+    config = load_run_config(args.config, run_config_model(stages))
+    ds = open_for_run(args.dataset, config)
+    with tempfile.TemporaryDirectory(prefix=f"profile-{args.stage}-") as work:
+        ctx = StageContext(
+            dataset=ds,
+            out_dir=args.out / ds.name,
+            work_dir=Path(work),
+            config=config.section(args.stage),
+            calibration=args.calibration,
+        )
+        profile = cProfile.Profile()
+        t0 = time.perf_counter()
+        profile.runcall(stages[args.stage].run, ctx)
+        wall = time.perf_counter() - t0
+    if args.stats is not None:
+        profile.dump_stats(args.stats)
+    print(f"{args.stage} on {ds.name}: {wall:.2f} s wall (load {os.getloadavg()[0]:.1f})")
+    for key in ("cumulative", "tottime"):
+        text = io.StringIO()
+        pstats.Stats(profile, stream=text).sort_stats(key).print_stats(args.top)
+        print(text.getvalue())
+
+
+if __name__ == "__main__":
+    main()
