@@ -1,11 +1,11 @@
 """Profile one stage of one finished run in this process, with cProfile.
 
 Usage: ``.venv/bin/python -m hybridnav.benchmarks.profile_stage DATASET OUT STAGE
-[--config FILE] [--calibration FILE] [--top N] [--stats FILE]``
+[--config FILE] [--calibration FILE] [--top N] [--stats FILE] [--work DIR]``
 
 ``OUT/<dataset>/`` must hold the outputs of the stages before ``STAGE`` (a finished
-``hybridnav run``); the stage writes into a temporary folder, so the run is left as
-it is.  Prints the wall time and the ``--top`` functions by cumulative and by own
+``hybridnav run``); the stage writes into ``--work`` (default: a temporary folder), so
+the run is left as it is.  Prints the wall time and the ``--top`` functions by cumulative and by own
 time: where a stage's time goes (docs/throughput.md).
 """
 
@@ -35,15 +35,18 @@ def main() -> None:
     parser.add_argument("--calibration", type=Path, default=None)
     parser.add_argument("--top", type=int, default=25)
     parser.add_argument("--stats", type=Path, default=None, help="write the pstats here")
+    parser.add_argument("--work", type=Path, default=None, help="keep the outputs here")
     args = parser.parse_args()
     stages = {name: load_object(spec) for name, spec in STAGES.items()}
     config = load_run_config(args.config, run_config_model(stages))
     ds = open_for_run(args.dataset, config)
-    with tempfile.TemporaryDirectory(prefix=f"profile-{args.stage}-") as work:
+    with tempfile.TemporaryDirectory(prefix=f"profile-{args.stage}-") as temp:
+        work = args.work or Path(temp)
+        work.mkdir(parents=True, exist_ok=True)
         ctx = StageContext(
             dataset=ds,
             out_dir=args.out / ds.name,
-            work_dir=Path(work),
+            work_dir=work,
             config=config.section(args.stage),
             calibration=args.calibration,
         )

@@ -147,6 +147,7 @@ def inspect_dataset(
     ds: Dataset,
     decode_images: bool = True,
     progress: Callable[[int, str], Progress] = no_progress,
+    decode_first: bool = False,
 ) -> InspectReport:
     """Read every record of ``ds`` once and report what it holds and what is wrong.
 
@@ -159,6 +160,9 @@ def inspect_dataset(
         decode_images: decode every image (finds corrupt files, checks sizes); with
             ``False`` only the cheap file checks of the reader run.
         progress: progress factory (``StageContext.progress``).
+        decode_first: without ``decode_images``, still decode each camera's first image
+            (its size and type are in the report; the rest is left to the stages that
+            decode, which skip and count an image that fails).
 
     Raises:
         DatasetError: a stream that cannot be read (the problem names file and record).
@@ -171,7 +175,7 @@ def inspect_dataset(
     try:
         for rec in ds.records_unordered():
             times[rec.sensor].t.append(rec.t_ns)
-            stats[rec.sensor].add(ds, rec, decode_images, problems)
+            stats[rec.sensor].add(ds, rec, decode_images, problems, decode_first)
             bar.advance()
     finally:
         bar.close()
@@ -244,7 +248,9 @@ class _Stats:
         self.decoded = 0
         self.bad_size = 0
 
-    def add(self, ds: Dataset, rec: object, decode: bool, problems: list[Problem]) -> None:
+    def add(
+        self, ds: Dataset, rec: object, decode: bool, problems: list[Problem], first: bool
+    ) -> None:
         self.n += 1
         if isinstance(rec, LaserScan):
             r = rec.ranges[np.isfinite(rec.ranges)]
@@ -258,7 +264,7 @@ class _Stats:
         elif isinstance(rec, ImuSample):
             self.gyro_sum += float(np.linalg.norm(rec.gyro))
             self.accel_sum += float(np.linalg.norm(rec.accel))
-        elif isinstance(rec, CameraFrame) and decode:
+        elif isinstance(rec, CameraFrame) and (decode or (first and self.image_size is None)):
             self._add_image(ds, rec, problems)
 
     def _add_image(self, ds: Dataset, rec: CameraFrame, problems: list[Problem]) -> None:

@@ -80,6 +80,43 @@ class PoseTrack:
         p = np.column_stack([np.interp(q, self._rel_s, self.p_W_B[:, k]) for k in range(3)])
         return self._slerp(q), p
 
+    def place(self, t_ns: np.ndarray, points_B: np.ndarray) -> np.ndarray:
+        """World points ``T_W_B(t_i) · p_B,i``: each body point moved by the pose at its own
+        time, with the interpolation of ``at``.
+
+        The same rotations as ``at`` (``Slerp``: ``R_i · exp(α·log(R_i⁻¹R_i+1))``), computed
+        on quaternion arrays with numpy: scipy's ``Rotation`` products took a quarter of
+        the map stage on 10^5-beam blocks (docs/throughput.md).
+
+        Raises:
+            ValueError: a time lies outside the track (check with ``covers`` first).
+        """
+        t_ns = np.asarray(t_ns, dtype=np.int64)
+        if not np.all(self.covers(t_ns)):
+            raise ValueError("time outside the trajectory")
+        q = (t_ns - self.t_ns[0]).astype(float)
+        rel = self._rel_s
+        i = np.clip(np.searchsorted(rel, q, side="right") - 1, 0, len(rel) - 2)
+        alpha = (q - rel[i]) / (rel[i + 1] - rel[i])
+        p = self.p_W_B[i] + alpha[:, None] * (self.p_W_B[i + 1] - self.p_W_B[i])
+        step = self._steps[i] * alpha[:, None]
+        angle = np.linalg.norm(step, axis=1)
+        half = 0.5 * angle
+        scale = np.where(angle > 1e-12, np.sin(half) / np.where(angle > 1e-12, angle, 1.0), 0.5)
+        dq = np.column_stack([step * scale[:, None], np.cos(half)])
+        rot = _quat_multiply(self._quats[i], dq)
+        return _quat_rotate(rot, np.asarray(points_B, float)) + p
+
+    @cached_property
+    def _quats(self) -> np.ndarray:
+        """(N, 4) x, y, z, w of ``R_W_B``."""
+        return self.R_W_B.as_quat()
+
+    @cached_property
+    def _steps(self) -> np.ndarray:
+        """(N − 1, 3) rotation vectors from each pose to the next (body frame)."""
+        return (self.R_W_B[:-1].inv() * self.R_W_B[1:]).as_rotvec()
+
     @cached_property
     def _rel_s(self) -> np.ndarray:
         """Track times relative to its start (ns, as float: exact below 104 days)."""
@@ -99,3 +136,18 @@ class PoseTrack:
         T[:, :3, :3] = R.as_matrix()
         T[:, :3, 3] = p
         return T
+
+
+def _quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton products of (n, 4) x, y, z, w quaternions."""
+    av, aw, bv, bw = a[:, :3], a[:, 3:], b[:, :3], b[:, 3:]
+    v = aw * bv + bw * av + np.cross(av, bv)
+    w = aw * bw - np.sum(av * bv, axis=1, keepdims=True)
+    return np.column_stack([v, w])
+
+
+def _quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """(n, 3) vectors rotated by unit (n, 4) x, y, z, w quaternions."""
+    u, w = q[:, :3], q[:, 3:]
+    t = 2.0 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)

@@ -19,9 +19,11 @@ class ReportConfig(BaseModel):
     rerun: bool = True
     """Write ``recording.rrd``."""
     rerun_image_hz: float = Field(2.0, gt=0.0)
-    """Camera images per second of data in the recording (JPEG), which bounds its size."""
+    """Camera images per second of data in the recording, which bounds its size: the first
+    frame at or after each ``1/rate`` period, logged as its stored bytes when it is an 8-bit
+    PNG or a JPEG file (no decoding), otherwise JPEG-encoded (docs/decisions/25-*.md)."""
     rerun_jpeg_quality: int = Field(80, ge=10, le=100)
-    """JPEG quality of the recorded images."""
+    """JPEG quality of the images that are re-encoded (bag messages, 16-bit PNGs)."""
     rerun_scan_hz: float = Field(10.0, gt=0.0)
     """Laser scans per second of data in the recording."""
     rerun_map_points: int = Field(300_000, gt=0)

@@ -7,7 +7,7 @@ SPEC section 2):
 * ``world``: z up (``RIGHT_HAND_Z_UP``); ``world/body``: ``T_W_B`` over time (fused
   trajectory, or the truth when there is none; identity for a calibration session).
 * ``world/body/cam0``: the camera's ``T_BS`` (static) and its ``Pinhole``;
-  ``world/body/cam0/image``: the images (JPEG); ``world/body/cam0/image/laser``: the
+  ``world/body/cam0/image``: the images (as stored, or JPEG); ``world/body/cam0/image/laser``: the
   laser points of the latest scan projected into the image through ``T_CL``.
 * ``world/body/laser``: scan0 placed by ``T_B_C·T_CL`` (the calibration used) or its
   ``T_BS``; ``world/body/laser/scan``: its scans; a second laser is ``world/body/laser1``.
@@ -40,6 +40,7 @@ from hybridnav.datasets.groundtruth import read_stand_poses
 from hybridnav.datasets.records import CameraFrame, LaserScan
 from hybridnav.datasets.sensors import CameraConfig
 from hybridnav.datasets.stands import CheckerboardStand, Morozov2024Stand, RingStand
+from hybridnav.pipeline.errors import DatasetError
 from hybridnav.pipeline.stage import Progress
 from hybridnav.reports.collect import Collected
 from hybridnav.reports.config import ReportConfig
@@ -292,17 +293,43 @@ def _log_streams(
     bar.close()
 
 
+PASS_THROUGH = {".png": "image/png", ".jpg": "image/jpeg", ".jpeg": "image/jpeg"}
+"""Image files logged as their stored bytes (rerun decodes them in the viewer)."""
+PNG_BIT_DEPTH_BYTE = 24
+"""Offset of the bit depth in a PNG (signature 8, IHDR length 4, type 4, width 4, height 4)."""
+
+
+def stored_image(frame: CameraFrame) -> tuple[bytes, str] | None:
+    """The frame's file bytes and media type when rerun can show them as they are: an
+    8-bit PNG or a JPEG file.  Anything else (a bag message, a 16-bit PNG) is None."""
+    path = Path(frame.source)
+    media = PASS_THROUGH.get(path.suffix.lower())
+    if media is None or not path.is_file():
+        return None
+    data = path.read_bytes()
+    if media == "image/png" and (len(data) <= PNG_BIT_DEPTH_BYTE or data[PNG_BIT_DEPTH_BYTE] != 8):
+        return None
+    return data, media
+
+
 def _log_image(rec: rr.RecordingStream, frame: CameraFrame, time: _Time, quality: int) -> None:
-    image = frame.image()
-    if image.dtype == np.uint16:
-        image = (image >> 8).astype(np.uint8)
-    ok, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, quality])
-    if not ok:
-        return
+    """One image: the stored bytes when rerun can show them (no decoding, no re-encoding:
+    the decode and JPEG encode were the recording's largest cost, docs/throughput.md),
+    otherwise decoded and JPEG-encoded at ``quality``."""
+    stored = stored_image(frame)
+    if stored is None:
+        try:
+            image = frame.image()
+        except DatasetError:
+            return  # an image the reader's checks passed but that does not decode
+        if image.dtype == np.uint16:
+            image = (image >> 8).astype(np.uint8)
+        ok, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, quality])
+        if not ok:
+            return
+        stored = jpeg.tobytes(), "image/jpeg"
     time.set(rec, frame.t_ns)
-    rec.log(
-        "world/body/cam0/image", rr.EncodedImage(contents=jpeg.tobytes(), media_type="image/jpeg")
-    )
+    rec.log("world/body/cam0/image", rr.EncodedImage(contents=stored[0], media_type=stored[1]))
 
 
 def _stand_outline_O(stand: object) -> list[np.ndarray]:

@@ -2,7 +2,8 @@
 
 Every other stage reads the dataset itself (``ctx.dataset``), so ingest's job
 is the check a user wants before trusting anything downstream: it streams
-every sensor once (decoding every image unless told not to), counts skipped
+every sensor once (decoding the first image of each camera, every image when
+told to), counts skipped
 records, lists every problem with its file and record, and measures the
 data's time span, which the runner records in every manifest for the
 report's time-over-real-time.  Its config also says how a bag is read
@@ -28,9 +29,12 @@ class IngestConfig(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    decode_images: bool = True
-    """Decode every image while checking (finds corrupt PNGs, wrong sizes); ``false`` only
-    checks that the files exist, which is much faster on long sessions."""
+    decode_images: bool = False
+    """Decode every image while checking (finds corrupt PNGs, wrong sizes).  ``false`` (the
+    default) decodes each camera's first image (size and type in ``inspect.json``) and
+    gives the others the reader's cheap checks (present, PNG/JPEG start and end markers):
+    the stages that need the pixels decode them, and skip and count one that fails, so a
+    run decodes every image once instead of twice (docs/decisions/25-*.md)."""
     bag: BagOptions = Field(default_factory=BagOptions)
     """How a ROS 1/ROS 2 bag or MCAP file is read (topics, extrinsics, name, kind, stand);
     ignored for native folders.  Relative paths are relative to the config file."""
@@ -69,7 +73,9 @@ def run(ctx: StageContext) -> None:
 
     config = ctx.config
     assert isinstance(config, IngestConfig)
-    report = inspect_dataset(ctx.dataset, decode_images=config.decode_images, progress=ctx.progress)
+    report = inspect_dataset(
+        ctx.dataset, decode_images=config.decode_images, progress=ctx.progress, decode_first=True
+    )
     (ctx.work_dir / INSPECT_JSON).write_text(report.to_json(), encoding="utf-8")
     ctx.data_duration_s = report.duration_s
     if report.skipped:

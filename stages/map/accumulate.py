@@ -119,8 +119,7 @@ def accumulate(
         p_B, t_ns = block.take()
         if len(t_ns) == 0:
             return
-        R, p = track.at(t_ns)
-        voxels.add(R.apply(p_B) + p, (t_ns - t0_ns) * 1e-9)
+        voxels.add(track.place(t_ns, p_B), (t_ns - t0_ns) * 1e-9)
 
     total = sum(dataset.record_counts.get(name, 0) for name in mounts)
     bar = progress(total, "map: placing laser beams")

@@ -24,6 +24,7 @@ from hybridnav.datasets.geometry import invert_T
 from hybridnav.datasets.pose_track import PoseTrack
 from hybridnav.datasets.records import CameraFrame
 from hybridnav.datasets.sensors import CameraConfig
+from hybridnav.pipeline.errors import DatasetError
 from hybridnav.stages.map.config import MapConfig
 
 NEAR_M = 0.1
@@ -48,6 +49,8 @@ class ColorStats:
 
     frames_used: int = 0
     frames_outside_trajectory: int = 0
+    frames_unreadable: int = 0
+    """Frames whose image could not be decoded (skipped; ingest decodes only the first)."""
     hidden: int = 0
     """Point-frame pairs rejected by the z-buffer (a point may be hidden in one frame and
     visible in another)."""
@@ -228,7 +231,12 @@ class FrameColorizer:
         self.stats.hidden += int(np.count_nonzero(~seen))
         if not np.any(seen):
             return
+        try:
+            image = frame.image()
+        except DatasetError:
+            self.stats.frames_unreadable += 1
+            return
         idx = candidates.index[seen]
-        rgb[idx] = sample_rgb(frame.image(), candidates.uv[seen])
+        rgb[idx] = sample_rgb(image, candidates.uv[seen])
         best_dt[idx] = dt[sel[seen]]
         self.stats.frames_used += 1

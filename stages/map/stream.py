@@ -128,6 +128,14 @@ def _means(voxels: VoxelHash, key: TileKey, cache: dict[TileKey, np.ndarray]) ->
     return cache[key]
 
 
+def _mean_knn_distance(context: np.ndarray, query: np.ndarray, k: int) -> np.ndarray:
+    """Mean distance of every query point to its ``k`` nearest context points (itself
+    included when it is one of them, as in open3d's filter).  scipy's ``cKDTree`` on both
+    cores: on 2·10^5 points as fast as open3d's own filter (measured here, docs/throughput.md)."""
+    d, _ = cKDTree(context).query(query, k=k, workers=-1)
+    return d.reshape(len(query), -1).mean(axis=1)
+
+
 def split_outliers(
     voxels: VoxelHash, slabs: Slabs, neighbors: int, progress: Callable[[int, str], Progress]
 ) -> OutlierStats:
@@ -152,9 +160,7 @@ def split_outliers(
                     inside = (p[:, 0] >= x0) & (p[:, 0] < x1) & (p[:, 1] >= y0) & (p[:, 1] < y1)
                     halo.append(p[inside])
         context = np.concatenate(halo)[:, :3]
-        k = min(neighbors, len(context))
-        d, _ = cKDTree(context).query(own[:, :3], k=k, workers=-1)
-        mean_d = d.reshape(len(own), -1).mean(axis=1)
+        mean_d = _mean_knn_distance(context, own[:, :3], min(neighbors, len(context)))
         stats.add(mean_d)
         slabs.append(np.column_stack([own, mean_d]))
         # Tiles reached more than two tiles ago are no neighbour of the later ones.

@@ -37,13 +37,19 @@ class VoxelSums:
     """(n,) int64 beams per voxel."""
 
     @staticmethod
-    def of(keys: np.ndarray, values: np.ndarray, counts: np.ndarray) -> VoxelSums:
-        """Sum rows of ``values`` and ``counts`` with equal ``keys`` (any order)."""
-        uniq, inverse = np.unique(keys, return_inverse=True)
-        sums = np.column_stack(
-            [np.bincount(inverse, values[:, k], len(uniq)) for k in range(values.shape[1])]
+    def of(
+        keys: np.ndarray, values: np.ndarray, counts: np.ndarray, runs: bool = False
+    ) -> VoxelSums:
+        """Sum rows of ``values`` and ``counts`` with equal ``keys``; ``runs``: the keys are
+        a few sorted runs (a merge), which the stable sort (timsort) takes in linear time."""
+        order = np.argsort(keys, kind="stable" if runs else "quicksort")
+        k = keys[order]
+        starts = np.flatnonzero(np.concatenate([[True], k[1:] != k[:-1]])) if len(k) else order
+        return VoxelSums(
+            k[starts],
+            np.add.reduceat(values[order], starts, axis=0) if len(k) else values,
+            np.add.reduceat(counts[order], starts) if len(k) else counts,
         )
-        return VoxelSums(uniq, sums, np.bincount(inverse, counts, len(uniq)).astype(np.int64))
 
     def merged(self, other: VoxelSums) -> VoxelSums:
         """The voxels of both (sums added where the keys are equal)."""
@@ -51,7 +57,11 @@ class VoxelSums:
             np.concatenate([self.keys, other.keys]),
             np.concatenate([self.sums, other.sums]),
             np.concatenate([self.counts, other.counts]),
+            runs=True,
         )
+
+    def select(self, rows: np.ndarray) -> VoxelSums:
+        return VoxelSums(self.keys[rows], self.sums[rows], self.counts[rows])
 
     def means(self) -> tuple[np.ndarray, np.ndarray]:
         """(n, 3) mean position and (n,) mean time (s) of every voxel."""
@@ -106,7 +116,8 @@ class VoxelHash:
         self._touched: dict[TileKey, float] = {}
         self._on_disk: set[TileKey] = set()
         self.first_seen: dict[TileKey, float] = {}
-        """Data time (s) a tile first got a beam: the order tiles are finished in."""
+        """Data time (s) of a tile's earliest voxel (as first added): the order tiles are
+        finished in."""
         self.peak_voxels = 0
         """Largest number of voxels held in memory at once (the boundedness figure)."""
 
@@ -118,23 +129,27 @@ class VoxelHash:
         """Add beams (world points and their times, s); then spill the idle tiles."""
         if len(points) == 0:
             return
-        index = voxel_index(points, self.voxel)
-        tiles = np.floor_divide(index[:, :2], self.tile_vox)
-        tile_ids, inverse = np.unique(tiles, axis=0, return_inverse=True)
-        inverse = inverse.ravel()
-        order = np.argsort(inverse, kind="stable")
-        bounds = np.searchsorted(inverse[order], np.arange(len(tile_ids) + 1))
-        keys = pack(index)
-        values = np.column_stack([points, t_s])
+        block = VoxelSums.of(
+            pack(voxel_index(points, self.voxel)),
+            np.column_stack([points, t_s]),
+            np.ones(len(points), np.int64),
+        )
+        tiles = np.floor_divide(unpack(block.keys)[:, :2], self.tile_vox)
+        tile_key = (tiles[:, 0] << 32) + tiles[:, 1]
+        order = np.argsort(tile_key, kind="stable")
+        sorted_key = tile_key[order]
+        starts = np.flatnonzero(np.concatenate([[True], sorted_key[1:] != sorted_key[:-1]]))
+        ends = [*starts[1:], len(order)]
         now = float(np.max(t_s))
-        for k, (tx, ty) in enumerate(tile_ids.tolist()):
-            sel = order[bounds[k] : bounds[k + 1]]
-            part = VoxelSums.of(keys[sel], values[sel], np.ones(len(sel), np.int64))
-            key = (tx, ty)
+        for a, b in zip(starts, ends, strict=True):
+            rows = order[a:b]
+            part = block.select(rows)
+            key = (int(tiles[rows[0], 0]), int(tiles[rows[0], 1]))
             old = self._take(key)
             self._tiles[key] = part if old is None else old.merged(part)
             self._touched[key] = now
-            self.first_seen.setdefault(key, float(np.min(t_s[sel])))
+            first = float(np.min(part.sums[:, 3] / part.counts))
+            self.first_seen[key] = min(self.first_seen.get(key, first), first)
         self.peak_voxels = max(self.peak_voxels, self.voxels_in_memory())
         self._spill_idle(now)
 

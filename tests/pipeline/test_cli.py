@@ -65,7 +65,7 @@ def test_run_ingest_on_a_batch_with_a_broken_dataset(make_dataset, tmp_path):
         assert manifest.data_duration_s is not None and manifest.data_duration_s > 0.9
         assert ds.is_dir()
     config = yaml.safe_load((tmp_path / "out" / "nav" / "config.yaml").read_text())
-    assert config["ingest"]["decode_images"] is True
+    assert config["ingest"]["decode_images"] is False
     assert not (tmp_path / "out" / "broken").exists()
     again = _hybridnav("run", "data/nav", "--out", "out", "--stages", "ingest", cwd=tmp_path)
     assert again.returncode == 0
