@@ -5,8 +5,10 @@ Usage: ``.venv/bin/python -m hybridnav.benchmarks.profile_stage DATASET OUT STAG
 
 ``OUT/<dataset>/`` must hold the outputs of the stages before ``STAGE`` (a finished
 ``hybridnav run``); the stage writes into ``--work`` (default: a temporary folder), so
-the run is left as it is.  Prints the wall time and the ``--top`` functions by cumulative and by own
-time: where a stage's time goes (docs/throughput.md).
+the run is left as it is.  Prints the wall and CPU time and the ``--top`` functions by
+cumulative and by own CPU time.  The profiler's clock is the process's CPU time, so
+that the shares hold on a loaded machine, where wall time mostly measures waiting
+(docs/throughput.md).
 """
 
 from __future__ import annotations
@@ -50,13 +52,14 @@ def main() -> None:
             config=config.section(args.stage),
             calibration=args.calibration,
         )
-        profile = cProfile.Profile()
-        t0 = time.perf_counter()
+        profile = cProfile.Profile(time.process_time)
+        t0, cpu0 = time.perf_counter(), time.process_time()
         profile.runcall(stages[args.stage].run, ctx)
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
     if args.stats is not None:
         profile.dump_stats(args.stats)
-    print(f"{args.stage} on {ds.name}: {wall:.2f} s wall (load {os.getloadavg()[0]:.1f})")
+    load = os.getloadavg()[0]
+    print(f"{args.stage} on {ds.name}: {wall:.2f} s wall, {cpu:.2f} s CPU (load {load:.1f})")
     for key in ("cumulative", "tottime"):
         text = io.StringIO()
         pstats.Stats(profile, stream=text).sort_stats(key).print_stats(args.top)

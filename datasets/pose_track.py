@@ -138,16 +138,23 @@ class PoseTrack:
         return T
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross products of (n, 3) arrays (``np.cross`` is 3x slower on these)."""
+    ax, ay, az = a[:, 0], a[:, 1], a[:, 2]
+    bx, by, bz = b[:, 0], b[:, 1], b[:, 2]
+    return np.column_stack([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx])
+
+
 def _quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton products of (n, 4) x, y, z, w quaternions."""
     av, aw, bv, bw = a[:, :3], a[:, 3:], b[:, :3], b[:, 3:]
-    v = aw * bv + bw * av + np.cross(av, bv)
-    w = aw * bw - np.sum(av * bv, axis=1, keepdims=True)
+    v = aw * bv + bw * av + _cross(av, bv)
+    w = aw * bw - np.einsum("ij,ij->i", av, bv)[:, None]
     return np.column_stack([v, w])
 
 
 def _quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     """(n, 3) vectors rotated by unit (n, 4) x, y, z, w quaternions."""
     u, w = q[:, :3], q[:, 3:]
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
+    t = 2.0 * _cross(u, v)
+    return v + w * t + _cross(u, t)

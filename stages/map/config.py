@@ -73,7 +73,7 @@ class MapConfig(BaseModel):
     tile_idle_s: float = Field(30.0, gt=0.0)
     """A tile no beam has reached for this many seconds of data is written to disk (read
     back if the vehicle returns): memory is the tiles of the last half minute, not the map."""
-    slab_s: float = Field(10.0, gt=0.0)
+    slab_s: float = Field(5.0, gt=0.0)
     """Points are coloured and written in slabs of this many seconds of observation time;
     the slabs within the z-buffer window of the current frame are in memory."""
     tiled_output: bool = False

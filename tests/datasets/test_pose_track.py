@@ -67,3 +67,19 @@ def test_ground_truth_is_clipped_to_its_span():
     T = truth.poses_at(np.array([t_ns[0] - 5, t_ns[5], t_ns[-1] + 50_000_000]))
     np.testing.assert_allclose(T[:, :3, 3], p[[0, 5, -1]], atol=1e-12)
     np.testing.assert_allclose(T[1, :3, :3], R[5].as_matrix(), atol=1e-12)
+
+
+def test_place_is_at_applied_to_the_points():
+    """``place`` (numpy quaternions) moves every point by the pose ``at`` gives at its time,
+    on a tumbling track, at the ends and on the samples too."""
+    rng = np.random.default_rng(5)
+    n = 300
+    t_ns = T0 + np.cumsum(rng.integers(4_000_000, 6_000_000, n)).astype(np.int64)
+    R = Rotation.from_rotvec(np.cumsum(rng.normal(0, 0.3, (n, 3)), axis=0))
+    track = PoseTrack.from_arrays(t_ns, np.cumsum(rng.normal(0, 0.1, (n, 3)), axis=0), R)
+    query = np.concatenate([t_ns[[0, -1, 7]], rng.integers(t_ns[0], t_ns[-1], 5000)])
+    p_B = rng.normal(0, 10, (len(query), 3))
+    R_at, p_at = track.at(query)
+    np.testing.assert_allclose(track.place(query, p_B), R_at.apply(p_B) + p_at, atol=1e-9)
+    with pytest.raises(ValueError):
+        track.place(np.array([t_ns[0] - 1]), np.zeros((1, 3)))

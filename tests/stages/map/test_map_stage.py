@@ -209,3 +209,26 @@ def test_aligned_distance_removes_a_frame_offset(
     aligned = metrics["distance_to_world_aligned"]
     assert aligned["mean_m"] <= 1.5 * RANGE_SIGMA
     assert aligned["mean_m"] == pytest.approx(along_truth["mean_m"], abs=0.2 * RANGE_SIGMA)
+
+
+def test_tiled_output_is_the_map_cut_into_tiles(color_scene: Scene, tmp_path: Path) -> None:
+    """``tiled_output``: one PLY per tile and an index; together they are ``map.ply``, each
+    tile's points inside its bounds, and the colours the same as in the single file."""
+    scene = color_scene
+    metrics = run_map(scene.root, scene.out_dir, tmp_path, tiled_output=True, tile_m=4.0)
+    index = json.loads((tmp_path / "tiles" / "index.json").read_text())
+    assert index["tile_m"] == pytest.approx(4.0)
+    assert len(index["tiles"]) == metrics["tiles"] > 4
+    whole = read_ply(tmp_path / "map.ply")
+    parts = []
+    for entry in index["tiles"]:
+        tile = read_ply(tmp_path / "tiles" / entry["file"])
+        assert len(tile.points_W) == entry["points"] > 0
+        lo, hi = np.array(entry["min_xy_m"]), np.array(entry["max_xy_m"])
+        assert np.all(tile.points_W[:, :2] >= lo - 1e-9) and np.all(tile.points_W[:, :2] < hi)
+        parts.append(np.column_stack([tile.points_W, tile.rgb, tile.colored]))
+    assert sum(e["points"] for e in index["tiles"]) == metrics["points"] == len(whole.points_W)
+    joined = np.concatenate(parts)
+    single = np.column_stack([whole.points_W, whole.rgb, whole.colored])
+    order = lambda a: a[np.lexsort(a[:, :3].T)]  # noqa: E731
+    np.testing.assert_array_equal(order(joined), order(single))
