@@ -9,6 +9,7 @@ Nothing here computes a metric: the numbers come from ``reports.trajectory``,
 
 from __future__ import annotations
 
+import multiprocessing
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -18,6 +19,7 @@ import numpy as np
 from hybridnav.pipeline.errors import StageError
 from hybridnav.reports.document import FigureRef
 from hybridnav.reports.trajectory import Consistency, EstimateEval
+from matplotlib import colormaps
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
@@ -171,38 +173,43 @@ def nees_plot(c: Consistency) -> Figure:
     return fig
 
 
+MAP_RASTER_PX = 800
+"""Pixels across the top-down map image (the figure's axes are ~600 px wide at 110 dpi)."""
+
+
 def map_topdown(points: np.ndarray, rgb: np.ndarray, colored: np.ndarray, limit: int) -> Figure:
-    """Top-down image of the map: camera colours where the camera saw, height elsewhere."""
+    """Top-down image of the map: camera colours where the camera saw, height elsewhere.
+
+    The points are painted into an image (higher points over lower ones, camera-coloured
+    over uncoloured, as a scatter plot would draw them) shown with ``imshow``: a scatter
+    of 4·10^5 markers took a quarter of the report stage (docs/throughput.md).
+    """
     fig, ax = _figure(7.0, 6.0)
     if len(points) > limit:
         keep = np.linspace(0, len(points) - 1, limit).astype(int)
         points, rgb, colored = points[keep], rgb[keep], colored[keep]
-    order = np.argsort(points[:, 2])
+    order = np.argsort(points[:, 2], kind="stable")
     points, rgb, colored = points[order], rgb[order], colored[order]
-    grey = ~colored
-    if np.any(grey):
-        ax.scatter(
-            points[grey, 0],
-            points[grey, 1],
-            c=points[grey, 2],
-            cmap="viridis",
-            s=0.3,
-            linewidths=0,
-            rasterized=True,
-        )
-    if np.any(colored):
-        ax.scatter(
-            points[colored, 0],
-            points[colored, 1],
-            c=rgb[colored] / 255.0,
-            s=0.6,
-            linewidths=0,
-            rasterized=True,
-        )
     lo, hi = np.percentile(points[:, :2], [0.5, 99.5], axis=0)
     centre, half = 0.5 * (lo + hi), 0.55 * max(float(np.max(hi - lo)), 1.0)
-    ax.set_xlim(centre[0] - half, centre[0] + half)
-    ax.set_ylim(centre[1] - half, centre[1] + half)
+    image = np.zeros((MAP_RASTER_PX, MAP_RASTER_PX, 4))
+    cell = np.floor((points[:, :2] - (centre - half)) / (2 * half) * MAP_RASTER_PX).astype(int)
+    inside = np.all((cell >= 0) & (cell < MAP_RASTER_PX), axis=1)
+    grey = ~colored
+    colours = np.ones((len(points), 4))
+    if np.any(grey):
+        z = points[grey, 2]
+        span = max(float(np.ptp(z)), 1e-9)
+        colours[grey] = colormaps["viridis"]((z - z.min()) / span)
+    colours[colored, :3] = rgb[colored] / 255.0
+    for layer in (grey & inside, colored & inside):  # later assignments paint over
+        image[cell[layer, 1], cell[layer, 0]] = colours[layer]
+    ax.imshow(
+        image,
+        extent=(centre[0] - half, centre[0] + half, centre[1] - half, centre[1] + half),
+        origin="lower",
+        interpolation="nearest",
+    )
     ax.set_aspect("equal", adjustable="box")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
@@ -305,15 +312,45 @@ def view_residuals(t_s: np.ndarray, series: dict[str, np.ndarray], accepted: np.
 
 
 class FigureWriter:
-    """Saves figures under ``figures/`` and returns references to them."""
+    """Saves figures under ``figures/`` and returns references to them.
 
-    def __init__(self, root: Path, dpi: int) -> None:
+    Each figure is drawn and saved in a forked child process, ``workers`` at a time:
+    matplotlib holds the GIL, its figures are independent, and drawing them was two
+    thirds of the report stage's CPU time (docs/throughput.md).  ``close`` waits for them
+    all.  In a daemonic process (a dask worker), which may not fork children, or with
+    one worker, figures are drawn in place.
+    """
+
+    def __init__(self, root: Path, dpi: int, workers: int = 2) -> None:
         self.root = root
         self.dpi = dpi
+        self.workers = workers if not multiprocessing.current_process().daemon else 1
+        self._running: list[tuple[str, Any]] = []
 
     def add(self, name: str, draw: Callable[[], Figure], caption: str) -> FigureRef:
-        save(draw(), self.root / FIGURES / f"{name}.png", self.dpi)
+        path = self.root / FIGURES / f"{name}.png"
+        if self.workers <= 1:
+            save(draw(), path, self.dpi)
+        else:
+            while len(self._running) >= self.workers:
+                self._wait(*self._running.pop(0))
+            child = multiprocessing.get_context("fork").Process(
+                target=lambda: save(draw(), path, self.dpi), name=f"figure {name}"
+            )
+            child.start()
+            self._running.append((name, child))
         return FigureRef(f"{FIGURES}/{name}.png", caption)
+
+    def _wait(self, name: str, child: Any) -> None:
+        child.join()
+        if child.exitcode != 0:
+            raise StageError(f"figure {name}: drawing failed (exit code {child.exitcode})")
+
+    def close(self) -> None:
+        """Wait for every figure; raise ``StageError`` naming the first that failed."""
+        running, self._running = self._running, []
+        for name, child in running:
+            self._wait(name, child)
 
     def thumbnail(self, source: Path, name: str, caption: str, width: int) -> FigureRef:
         """A reduced JPEG copy of an image file (calibration overlays are 1024 px PNGs of

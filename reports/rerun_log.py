@@ -313,9 +313,8 @@ def stored_image(frame: CameraFrame) -> tuple[bytes, str] | None:
 
 
 def _log_image(rec: rr.RecordingStream, frame: CameraFrame, time: _Time, quality: int) -> None:
-    """One image: the stored bytes when rerun can show them (no decoding, no re-encoding:
-    the decode and JPEG encode were the recording's largest cost, docs/throughput.md),
-    otherwise decoded and JPEG-encoded at ``quality``."""
+    """One image: the stored bytes when rerun can show them (no decoding, no re-encoding,
+    no loss), otherwise decoded and JPEG-encoded at ``quality``."""
     stored = stored_image(frame)
     if stored is None:
         try:

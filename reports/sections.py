@@ -277,4 +277,5 @@ def build_sections(c: Collected, root: Path, config: ReportConfig) -> tuple[Sect
         cost_section(c, fw),
         notes_section(c),
     )
+    fw.close()
     return tuple(s for s in found if s is not None)
