@@ -107,7 +107,7 @@ def run_pipeline(root: Path, out: Path, config: Path | None) -> dict[str, object
     wall, cpu = time.perf_counter() - t0, _cpu_children() - cpu0
     peak_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0
     return {"wall_s": wall, "cpu_s": cpu, "peak_rss_mb_any_child_so_far": peak_mb,
-            "stages": _stage_costs(out / root.name)}  # fmt: skip
+            "stages": _stage_costs(next(out.glob("*/cost.csv")).parent)}  # fmt: skip
 
 
 def measure(root: Path, config: Path | None) -> dict[str, object]:

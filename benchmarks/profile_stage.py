@@ -28,6 +28,12 @@ from hybridnav.pipeline.stage import StageContext
 from hybridnav.stages.ingest import open_for_run
 
 
+def _cpu_with_children() -> float:
+    """CPU seconds of this process and its waited-for children (the report's figures)."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("dataset", type=Path)
@@ -53,13 +59,17 @@ def main() -> None:
             calibration=args.calibration,
         )
         profile = cProfile.Profile(time.process_time)
-        t0, cpu0 = time.perf_counter(), time.process_time()
+        t0, cpu0, all0 = time.perf_counter(), time.process_time(), _cpu_with_children()
         profile.runcall(stages[args.stage].run, ctx)
         wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
+        cpu_all = _cpu_with_children() - all0
     if args.stats is not None:
         profile.dump_stats(args.stats)
     load = os.getloadavg()[0]
-    print(f"{args.stage} on {ds.name}: {wall:.2f} s wall, {cpu:.2f} s CPU (load {load:.1f})")
+    print(
+        f"{args.stage} on {ds.name}: {wall:.2f} s wall, {cpu:.2f} s CPU in this process, "
+        f"{cpu_all:.2f} s with its children (load {load:.1f})"
+    )
     for key in ("cumulative", "tottime"):
         text = io.StringIO()
         pstats.Stats(profile, stream=text).sort_stats(key).print_stats(args.top)
