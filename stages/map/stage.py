@@ -29,7 +29,7 @@ from hybridnav.datasets.progress import Progress
 from hybridnav.datasets.records import CameraFrame
 from hybridnav.stages.contract import StageContext
 from hybridnav.stages.map.accumulate import Accumulated, BeamFilter, accumulate
-from hybridnav.stages.map.cloud import PlyStream, mesh_distance
+from hybridnav.stages.map.cloud import MapCloud, PlyStream, mesh_distance, write_ply
 from hybridnav.stages.map.colorize import FrameColorizer
 from hybridnav.stages.map.config import MapConfig
 from hybridnav.stages.map.extrinsics import laser_mounts
