@@ -74,6 +74,33 @@ def calibration_command(
         Path | None,
         typer.Option(help="YAML of stand parameters overriding the defaults (b, d, m, ...)."),
     ] = None,
+    beam_subrays: Annotated[
+        int, typer.Option(help="Rays across each laser beam's footprint (1: thin beams).")
+    ] = 9,
+    beam_divergence: Annotated[
+        float, typer.Option(help="Laser footprint width in angle increments (1 = 0.25°).")
+    ] = 1.0,
+    edge_response: Annotated[
+        str,
+        typer.Option(
+            help="What a beam straddling an edge reports: mean, first, last, strongest, mixed."
+        ),
+    ] = "mean",
+    mixed_probability: Annotated[
+        float, typer.Option(help="With --edge-response mixed: chance of a mixed return.")
+    ] = 0.5,
+    angle_jitter: Annotated[
+        float, typer.Option(help="Beam-angle jitter per scan, up to this many increments (≤ 0.5).")
+    ] = 0.0,
+    reflectance_bias: Annotated[
+        float, typer.Option(help="Range bias (m) on a black surface, × (1 − reflectance).")
+    ] = 0.0,
+    incidence_bias: Annotated[
+        float, typer.Option(help="Range bias (m) at grazing incidence, × (1 − |cos|).")
+    ] = 0.0,
+    range_noise_growth: Annotated[
+        float, typer.Option(help="Range noise added per metre of range (σ = σ_r + k·r).")
+    ] = 0.0,
 ) -> None:
     """Simulate a calibration session: the stand in random poses before the camera + laser."""
     from hybridnav.datasets.simulate.calibration_options import (
@@ -97,6 +124,14 @@ def calibration_command(
         pixel_noise=pixel_noise,
         blur_sigma=blur,
         supersample=supersample,
+        beam_subrays=beam_subrays,
+        divergence_increments=beam_divergence,
+        edge_response=edge_response,
+        mixed_probability=mixed_probability,
+        angle_jitter=angle_jitter,
+        reflectance_bias_m=reflectance_bias,
+        incidence_bias_m=incidence_bias,
+        range_noise_per_m=range_noise_growth,
     )
     with Progress(console=_stderr, transient=True) as progress:
         path = simulate_calibration(config, out, lambda n, d: _Bar(progress, n, d))

@@ -40,7 +40,12 @@ from hybridnav.datasets.simulate.calibration_config import (
     view_gap_ns,
 )
 from hybridnav.datasets.simulate.clutter import Background, build_background
-from hybridnav.datasets.simulate.stand_laser import beams_per_surface, clean_ranges, noisy_ranges
+from hybridnav.datasets.simulate.stand_laser import (
+    beams_per_surface,
+    clean_ranges,
+    model_ranges,
+    noisy_ranges,
+)
 from hybridnav.datasets.simulate.stand_poses import PoseLimits, assign_kinds, sample_pose
 from hybridnav.datasets.simulate.stand_scene import SceneModel, stand_surfaces_O
 from hybridnav.datasets.simulate.stand_truth import ViewTruth, evaluate_view
@@ -52,7 +57,7 @@ AnyStand = RingStand | CheckerboardStand
 PLATE_NAMES = ("front_plate", "back_plate", "board")
 MIN_PLATE_BEAMS = 8
 """A valid view is drawn with at least this many beam centres on each plate (the board)."""
-_POSE_STREAM, _SCENE_STREAM, _NOISE_STREAM = 1, 2, 3
+_POSE_STREAM, _SCENE_STREAM, _NOISE_STREAM, _LASER_STREAM = 1, 2, 3, 4
 
 
 @dataclass(frozen=True)
@@ -67,7 +72,15 @@ class CleanView:
     patch: ViewPatch
     """The clean image as a patch over the session's background (saves memory)."""
     ranges: np.ndarray
-    """(num_beams,) float64 noise-free ranges, NaN = no return."""
+    """(num_beams,) float64 noise-free ranges, NaN = no return (the first scan's when every
+    scan is cast anew)."""
+    scan_ranges: np.ndarray | None = None
+    """(scans_per_view, num_beams) noise-free ranges of each scan, when the laser model casts
+    every scan anew (angle jitter, random echo choice); ``None``: every scan is ``ranges``."""
+
+    def clean_scan(self, k: int) -> np.ndarray:
+        """Noise-free ranges of the view's scan ``k``."""
+        return self.ranges if self.scan_ranges is None else self.scan_ranges[k]
 
     def image(self) -> np.ndarray:
         """(H, W, 3) float32 BGR in [0, 1], anti-aliased, no blur or noise."""
@@ -157,14 +170,27 @@ def render_session(
     gap = view_gap_ns(config.scans_per_view)
     renderer = StandViewRenderer(background, camera, config.supersample)
     bar: Progress = progress(config.views, "rendering calibration views")
+    laser_rng = np.random.default_rng([config.seed, _LASER_STREAM])
     views = []
     for i, kind in enumerate(kinds):
         T_C_O, model, truth = _draw_view(
             kind, config, camera, laser, T_C_L, background, pose_rng, limits
         )
         patch = renderer.render(model.surfaces[len(background.surfaces) :], model)
-        ranges = clean_ranges(model, laser, T_C_L, rig.LASER_DIVERGENCE_RAD, config.beam_subrays)
-        views.append(CleanView(START_NS + i * gap, kind, T_C_O, truth, patch, ranges))
+        per_scan = None
+        if config.laser.is_default:
+            ranges = clean_ranges(
+                model, laser, T_C_L, rig.LASER_DIVERGENCE_RAD, config.beam_subrays
+            )
+        else:
+            n_cast = config.scans_per_view if config.laser.per_scan else 1
+            casts = [
+                model_ranges(model, laser, T_C_L, config.beam_subrays, config.laser, laser_rng)
+                for _ in range(n_cast)
+            ]
+            ranges = casts[0]
+            per_scan = np.stack(casts) if config.laser.per_scan else None
+        views.append(CleanView(START_NS + i * gap, kind, T_C_O, truth, patch, ranges, per_scan))
         bar.advance()
     bar.close()
     return CleanSession(config, camera, laser, T_C_L, background, tuple(views))
@@ -192,9 +218,10 @@ def noisy_views(
             if images
             else None
         )
+        growth = session.config.laser.range_noise_per_m
         scans = tuple(
-            noisy_ranges(view.ranges, session.laser, noise.range_sigma, scan_rng)
-            for _ in range(session.config.scans_per_view)
+            noisy_ranges(view.clean_scan(k), session.laser, noise.range_sigma, scan_rng, growth)
+            for k in range(session.config.scans_per_view)
         )
         yield NoisyView(view.t_ns, image, scans)
 

@@ -13,6 +13,7 @@ from typing import Annotated
 import numpy as np
 from hybridnav.datasets.sensors import CameraConfig, LaserConfig
 from hybridnav.datasets.simulate import rig
+from hybridnav.datasets.simulate.laser_model import LaserModel
 from hybridnav.datasets.stands import CheckerboardStand, Morozov2024Stand, RingStand, Stand
 from hybridnav.pipeline.errors import ConfigError
 from pydantic import BaseModel, ConfigDict, Field
@@ -63,6 +64,9 @@ class CalibrationSimConfig(BaseModel):
     """Sub-samples per axis in edge pixels (anti-aliasing)."""
     beam_subrays: int = Field(9, ge=1, le=64)
     """Rays across each laser beam's footprint (1: thin beams, no mixed returns)."""
+    laser: LaserModel = LaserModel()
+    """Footprint width, edge response (mean, echoes), angle jitter, range bias and noise
+    growth of the laser (``laser_model.py``); the default is the original laser."""
     min_distance: float = Field(1.2, gt=0.0)
     """Nearest stand distance from the camera (m)."""
     max_distance: float = Field(3.0, gt=0.0)

@@ -17,6 +17,7 @@ from hybridnav.datasets.simulate.calibration_config import (
     check_stand_fits,
     session_sensors,
 )
+from hybridnav.datasets.simulate.laser_model import LaserModel
 from hybridnav.datasets.stands import STAND_TYPES, Stand
 from hybridnav.datasets.yamlio import load_yaml
 from hybridnav.pipeline.errors import ConfigError, DatasetError
@@ -24,6 +25,15 @@ from pydantic import TypeAdapter, ValidationError
 
 DEFAULT_STAND = "morozov2024"
 _NOISE_FIELDS = set(NoiseModel.model_fields)
+_LASER_FIELDS = set(LaserModel.model_fields)
+_OPTION_NAMES = {
+    "blur_sigma": "--blur",
+    "divergence_increments": "--beam-divergence",
+    "reflectance_bias_m": "--reflectance-bias",
+    "incidence_bias_m": "--incidence-bias",
+    "range_noise_per_m": "--range-noise-growth",
+}
+"""Config fields whose command-line option has another name."""
 
 
 def stand_from_options(name: str | None, stand_file: Path | None) -> Stand:
@@ -67,14 +77,19 @@ def config_from_options(
     """Validate the options (CLI names with ``_``) and check that the stand fits the camera.
 
     Noise options (``pixel_noise``, ``blur_sigma``, ``range_sigma``) go into
-    ``CalibrationSimConfig.noise``.
+    ``CalibrationSimConfig.noise``, laser-model options (``edge_response``,
+    ``angle_jitter`` ...) into ``CalibrationSimConfig.laser``.
     """
     noise = {k: options.pop(k) for k in list(options) if k in _NOISE_FIELDS}
+    laser = {k: options.pop(k) for k in list(options) if k in _LASER_FIELDS}
     try:
-        config = CalibrationSimConfig(stand=stand, noise=NoiseModel(**noise), **options)
+        config = CalibrationSimConfig(
+            stand=stand, noise=NoiseModel(**noise), laser=LaserModel(**laser), **options
+        )
     except ValidationError as exc:
         key, problem = validation_problem(exc)
-        option = "--" + key.split(".")[-1].replace("_", "-")
+        field = key.split(".")[-1]
+        option = _OPTION_NAMES.get(field, "--" + field.replace("_", "-"))
         raise ConfigError(option, problem) from exc
     camera, _ = session_sensors(config)
     check_stand_fits(config.stand, camera, config, stand_source)

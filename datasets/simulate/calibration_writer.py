@@ -44,7 +44,7 @@ VIEWS_HEADER = ("#timestamp [ns]", "valid", "kind", "gap", "reason")
 def _notes(session: CleanSession, noise: NoiseModel, noise_seed: int) -> dict[str, object]:
     cfg = session.config
     n_invalid = sum(not v.truth.valid for v in session.views)
-    return {
+    notes: dict[str, object] = {
         "simulator": "hybridnav simulate calibration",
         "seed": cfg.seed,
         "noise_seed": noise_seed,
@@ -57,6 +57,9 @@ def _notes(session: CleanSession, noise: NoiseModel, noise_seed: int) -> dict[st
         "frames": "body = world = cam0 (T_BS identity); scan0 T_BS is the nominal mounting, "
         "the true T_CL is in groundtruth/calibration.yaml",
     }
+    if not cfg.laser.is_default:  # the original laser's sessions stay byte-identical
+        notes["laser_model"] = cfg.laser.model_dump()
+    return notes
 
 
 def views_csv_text(session: CleanSession) -> str:

@@ -8,12 +8,19 @@ of its sub-rays, so a footprint straddling a depth discontinuity (the stand's
 edges) gives a *mixed return* between foreground and background, and a beam
 whose energy is too low (a black or far surface, a grazing angle, open space)
 gives no return (NaN).  Ranges outside ``[range_min, range_max]`` are NaN too.
+
+Other lasers (``laser_model.LaserModel``): a footprint of another width, echoes
+(first, last, strongest, or mixed returns only some of the time, ``echoes.py``),
+beam angles jittered in every scan, a range bias that depends on the surface's
+reflectance and the incidence angle, and range noise that grows with range.
 """
 
 from __future__ import annotations
 
 import numpy as np
 from hybridnav.datasets.sensors import LaserConfig
+from hybridnav.datasets.simulate.echoes import reported_ranges
+from hybridnav.datasets.simulate.laser_model import LaserModel
 from hybridnav.datasets.simulate.raycast import beam_bundle, mixed_returns
 from hybridnav.datasets.simulate.stand_scene import SceneModel
 
@@ -47,11 +54,62 @@ def clean_ranges(
     return r
 
 
-def noisy_ranges(
-    clean: np.ndarray, laser: LaserConfig, sigma: float, rng: np.random.Generator
+def model_ranges(
+    model: SceneModel,
+    laser: LaserConfig,
+    T_W_L: np.ndarray,
+    n_sub: int,
+    laser_model: LaserModel,
+    rng: np.random.Generator,
+    min_energy: float = MIN_ENERGY,
 ) -> np.ndarray:
-    """One measured scan (float32): Gaussian range noise on every return, limits re-applied."""
-    r = clean + rng.normal(0.0, sigma, clean.shape) if sigma > 0.0 else clean.copy()
+    """Noise-free ranges of one scan by ``laser_model`` (one draw of its jitter and echoes).
+
+    The beams are cast at their jittered angles; the scan reports them at the nominal ones.
+    """
+    angles = laser.angles
+    if laser_model.angle_jitter > 0.0:
+        jitter = rng.uniform(-laser_model.angle_jitter, laser_model.angle_jitter, len(angles))
+        angles = angles + jitter * laser.angle_increment
+    divergence = laser_model.divergence_increments * abs(laser.angle_increment)
+    dirs_L, weights = beam_bundle(angles, divergence, n_sub)
+    dirs_W = dirs_L @ T_W_L[:3, :3].T
+    origin = T_W_L[:3, 3][None, :]
+    hits = model.cast(origin, dirs_W)
+    terms = model.laser_terms(hits, origin, dirs_W)
+    t_hit = hits.t_hit + laser_model.reflectance_bias_m * (1.0 - terms.reflectance)
+    t_hit += laser_model.incidence_bias_m * (1.0 - terms.cos_incidence)
+    shape = (laser.num_beams, n_sub)
+    r = reported_ranges(
+        t_hit.reshape(shape),
+        weights,
+        terms.gain.reshape(shape),
+        min_energy,
+        laser_model.edge_response,
+        laser_model.echo_separation_m,
+        laser_model.mixed_probability,
+        rng,
+    )
+    r[~((r >= laser.range_min) & (r <= laser.range_max))] = np.nan
+    return r
+
+
+def noisy_ranges(
+    clean: np.ndarray,
+    laser: LaserConfig,
+    sigma: float,
+    rng: np.random.Generator,
+    sigma_per_m: float = 0.0,
+) -> np.ndarray:
+    """One measured scan (float32): Gaussian range noise on every return, limits re-applied.
+
+    The noise's σ is ``sigma + sigma_per_m · range`` (``LaserModel.range_noise_per_m``).
+    """
+    if sigma_per_m > 0.0:
+        scale = sigma + sigma_per_m * np.nan_to_num(clean)
+        r = clean + rng.normal(0.0, 1.0, clean.shape) * scale
+    else:
+        r = clean + rng.normal(0.0, sigma, clean.shape) if sigma > 0.0 else clean.copy()
     r[~((r >= laser.range_min) & (r <= laser.range_max))] = np.nan
     return r.astype(np.float32)
 

@@ -42,6 +42,16 @@ _Y, _Z = np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])
 
 
 @dataclass(frozen=True)
+class LaserTerms:
+    """What a laser ray's return depends on, per ray (0 where the ray hits nothing)."""
+
+    gain: np.ndarray
+    """Returned energy: reflectance · |cos incidence| · range fall-off."""
+    reflectance: np.ndarray
+    cos_incidence: np.ndarray
+
+
+@dataclass(frozen=True)
 class Surface:
     """A triangle mesh with a material and the frame its pattern is drawn in.
 
@@ -172,13 +182,20 @@ class SceneModel:
 
     def laser_gain(self, hits: Hits, origins: np.ndarray, dirs: np.ndarray) -> np.ndarray:
         """Returned energy factor of every ray: reflectance · |cos incidence| · range fall-off."""
-        gain = np.zeros(hits.t_hit.shape[0])
+        return self.laser_terms(hits, origins, dirs).gain
+
+    def laser_terms(self, hits: Hits, origins: np.ndarray, dirs: np.ndarray) -> LaserTerms:
+        """Reflectance, |cos incidence| and returned energy of every ray (0 on a miss)."""
+        n = hits.t_hit.shape[0]
+        gain, refl, cos = np.zeros(n), np.zeros(n), np.zeros(n)
         for k, idx, prim, p in self._groups(hits, origins, dirs):
             sh = shade(self.surfaces[k].material, self._uv(k, prim, p), self.tiles, texture=False)
             cos_inc = np.abs(np.sum(self._normals[k][prim] * dirs[idx], axis=1))
             falloff = np.minimum(1.0, (LASER_FULL_ENERGY_RANGE_M / hits.t_hit[idx]) ** 2)
             gain[idx] = sh.reflectance * cos_inc * falloff
-        return gain
+            refl[idx] = sh.reflectance
+            cos[idx] = cos_inc
+        return LaserTerms(gain, refl, cos)
 
     def _uv(self, k: int, prim: np.ndarray, p: np.ndarray) -> np.ndarray:
         axes = self._axes[k]
