@@ -90,6 +90,47 @@ def _residual_table(cal: dict[str, Any]) -> Table:
     )
 
 
+def _edge_and_sigma_blocks(stage: dict[str, Any]) -> list[Block]:
+    """The edge model the scans chose (with its evidence) and the formal σ beside the view
+    bootstrap's spread (calibrate_metrics.json ``edge_response``, ``honest_sigma``)."""
+    blocks: list[Block] = []
+    edge = stage.get("edge_response")
+    if edge:
+        offset = _method_metrics({"stage": stage}, "joint").get("edge_offset_increments")
+        text = f"Edge model: {edge['model']} — {edge['reason']}."
+        if offset:
+            text += (
+                f" Joint estimate of how far outward the laser reads edges: "
+                f"{offset['value']:+.2f} ± {offset['sigma']:.2f} beam increments."
+            )
+        blocks.append(Paragraph(text))
+    honest = stage.get("honest_sigma")
+    if honest and honest.get("bootstrap"):
+        f, b, r = honest["formal"], honest["bootstrap"], honest["reported"]
+        rows = []
+        for key, unit in (("rotation_deg", "°"), ("translation_mm", "mm")):
+            for axis, fv, bv, rv in zip("xyz", f[key], b[key], r[key], strict=True):
+                name = ("rotation about " if unit == "°" else "translation along ") + axis
+                rows.append((f"{name} ({unit})", fmt(fv, 3), fmt(bv, 3), fmt(rv, 3)))
+        raised = honest.get("raised") or []
+        why = (
+            f"; raised to the bootstrap's where it exceeds the formal σ by more than "
+            f"{honest['disagree_ratio']}× ({', '.join(raised)}): the views disagree more "
+            "than the noise model says"
+            if raised
+            else "; the two agree, the formal σ is reported"
+        )
+        blocks.append(
+            Table(
+                ("component", "formal σ", "bootstrap σ", "reported σ"),
+                tuple(rows),
+                f"One-sigma of {honest['method']}'s T_CL: its covariance, the robust spread "
+                f"over resamples of the views (1.4826·MAD){why}.",
+            )
+        )
+    return blocks
+
+
 def calibration_section(c: Collected, fw: FigureWriter, config: ReportConfig) -> Section | None:
     cal = c.metrics["calibration"]
     if cal is None:
@@ -114,6 +155,7 @@ def calibration_section(c: Collected, fw: FigureWriter, config: ReportConfig) ->
                     "covariance (tangent of T_CL: rotation, then translation, laser frame).",
                 )
             )
+        blocks += _edge_and_sigma_blocks(cal.get("stage") or {})
         for m in cal["methods"]:
             warnings = [*m["warnings"], *(_method_metrics(cal, m["method"]).get("warnings") or [])]
             blocks += [Paragraph(f"{m['method']}: {w}", "warning") for w in warnings]

@@ -22,7 +22,7 @@ Two levels of API, so that Monte Carlo studies do not re-render:
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -40,6 +40,7 @@ from hybridnav.datasets.simulate.calibration_config import (
     view_gap_ns,
 )
 from hybridnav.datasets.simulate.clutter import Background, build_background
+from hybridnav.datasets.simulate.laser_model import LaserModel
 from hybridnav.datasets.simulate.stand_laser import (
     beams_per_surface,
     clean_ranges,
@@ -177,23 +178,52 @@ def render_session(
             kind, config, camera, laser, T_C_L, background, pose_rng, limits
         )
         patch = renderer.render(model.surfaces[len(background.surfaces) :], model)
-        per_scan = None
-        if config.laser.is_default:
-            ranges = clean_ranges(
-                model, laser, T_C_L, rig.LASER_DIVERGENCE_RAD, config.beam_subrays
-            )
-        else:
-            n_cast = config.scans_per_view if config.laser.per_scan else 1
-            casts = [
-                model_ranges(model, laser, T_C_L, config.beam_subrays, config.laser, laser_rng)
-                for _ in range(n_cast)
-            ]
-            ranges = casts[0]
-            per_scan = np.stack(casts) if config.laser.per_scan else None
+        ranges, per_scan = laser_scans(config, model, laser, T_C_L, laser_rng)
         views.append(CleanView(START_NS + i * gap, kind, T_C_O, truth, patch, ranges, per_scan))
         bar.advance()
     bar.close()
     return CleanSession(config, camera, laser, T_C_L, background, tuple(views))
+
+
+def laser_scans(
+    config: CalibrationSimConfig,
+    model: SceneModel,
+    laser: LaserConfig,
+    T_C_L: np.ndarray,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Clean ranges of one view by the config's laser model: (ranges, per-scan ranges or None)."""
+    if config.laser.is_default:
+        return clean_ranges(
+            model, laser, T_C_L, rig.LASER_DIVERGENCE_RAD, config.beam_subrays
+        ), None
+    n_cast = config.scans_per_view if config.laser.per_scan else 1
+    casts = [
+        model_ranges(model, laser, T_C_L, config.beam_subrays, config.laser, rng)
+        for _ in range(n_cast)
+    ]
+    return casts[0], (np.stack(casts) if config.laser.per_scan else None)
+
+
+def recast_laser(
+    session: CleanSession, laser_model: LaserModel, beam_subrays: int | None = None
+) -> CleanSession:
+    """The same session (poses, images, truth) seen by another laser model.
+
+    Poses do not depend on the laser model (they are drawn with thin centre rays), so a
+    session rendered with any model and re-cast equals one rendered with the new model.
+    """
+    update: dict[str, Any] = {"laser": laser_model}
+    if beam_subrays is not None:
+        update["beam_subrays"] = beam_subrays
+    config = session.config.model_copy(update=update)
+    rng = np.random.default_rng([config.seed, _LASER_STREAM])
+    views = []
+    for view in session.views:
+        model = scene_for(config.stand, session.background, view.T_C_O)
+        ranges, per_scan = laser_scans(config, model, session.laser, session.T_C_L, rng)
+        views.append(replace(view, ranges=ranges, scan_ranges=per_scan))
+    return replace(session, config=config, views=tuple(views))
 
 
 def noisy_views(

@@ -28,7 +28,7 @@ def bootstrap_spread(run: CalibrationRun, K: np.ndarray, config: CalibrateConfig
     res = run.results[method]
     used = [v for v in run.views if res.outcomes[v.t_ns].accepted]
     rng = np.random.default_rng([config.seed, 7])
-    quiet = config.model_copy(update={"outlier_sigma": 1e9})
+    quiet = (run.config or config).model_copy(update={"outlier_sigma": 1e9})
     deltas, failed = [], 0
     for _ in range(config.bootstrap):
         pick = rng.integers(0, len(used), len(used))

@@ -21,6 +21,11 @@ from hybridnav.pipeline.errors import CalibrationError, ConfigError
 from hybridnav.pipeline.stage import Progress, no_progress
 from hybridnav.stages.calibrate.checkerboard import calibrate_checkerboard
 from hybridnav.stages.calibrate.config import CalibrateConfig, Method
+from hybridnav.stages.calibrate.edge_response import (
+    EdgeResponse,
+    detect_edge_response,
+    settings_for,
+)
 from hybridnav.stages.calibrate.hoang import calibrate_hoang
 from hybridnav.stages.calibrate.joint import calibrate_joint
 from hybridnav.stages.calibrate.observations import View
@@ -54,6 +59,10 @@ class CalibrationRun:
     guess: np.ndarray | None
     """The nominal ``T_CL`` used as a guide (never as the answer), if any."""
     timings: dict[str, float] = field(default_factory=dict)
+    edge_response: EdgeResponse | None = None
+    """The edge model chosen from the scans, with its evidence."""
+    config: CalibrateConfig | None = None
+    """The configuration the methods ran with (``auto`` settings resolved), for re-runs."""
 
     @property
     def chosen(self) -> str:
@@ -108,6 +117,16 @@ def _run_one(
     return calibrate_joint(views, stand, K, T0, config)
 
 
+def _guide(views: list[View], stand, K: np.ndarray, start: MethodResult, config) -> np.ndarray:
+    """The estimate that guides the second feature search (tight tolerances): the joint
+    refinement of the first search's views from the stand's own method, which on lasers whose
+    edges the flat geometry reads centimetres off (first or last echo) is far the better."""
+    try:
+        return calibrate_joint(views, stand, K, start.T_C_L, config).T_C_L
+    except CalibrationError:
+        return start.T_C_L
+
+
 def calibrate_views(
     raw: list[RawView], stand, K: np.ndarray, guess: np.ndarray | None, config: CalibrateConfig
 ) -> CalibrationRun:
@@ -117,6 +136,11 @@ def calibrate_views(
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     views = find_features(raw, stand, guess, config)
+    response = detect_edge_response(views, config.laser_settings)
+    resolved = settings_for(response, config.laser_settings)
+    if resolved != config.laser_settings:
+        config = config.model_copy(update={"laser_settings": resolved})
+        views = find_features(raw, stand, guess, config)
     failures: dict[str, str] = {}
     start: MethodResult | None = None
     try:
@@ -124,7 +148,7 @@ def calibrate_views(
     except CalibrationError as exc:
         failures[base] = str(exc)
     if start is not None:
-        views = find_features(raw, stand, start.T_C_L, config, estimate=True)
+        views = find_features(raw, stand, _guide(views, stand, K, start, config), config, True)
     timings["first pass"] = time.perf_counter() - t0
     helper = start.T_C_L if start is not None else guess
     results: dict[str, MethodResult] = {}
@@ -144,7 +168,7 @@ def calibrate_views(
     failures = {m: why for m, why in failures.items() if m in wanted}
     if not results:
         raise CalibrationError("; ".join(failures.values()))
-    return CalibrationRun(stand, views, results, failures, guess, timings)
+    return CalibrationRun(stand, views, results, failures, guess, timings, response, config)
 
 
 def calibrate_dataset(

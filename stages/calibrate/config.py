@@ -65,10 +65,13 @@ class LaserSettings(_Section):
     """Fewest beams of a plate segment."""
     parallel_tol_deg: float = Field(6.0, gt=0.0)
     """Front and back plate segments must be parallel within this angle (morozov2024)."""
-    edge_model: Literal["beam_centre", "mixed_fraction"] = "mixed_fraction"
-    """How an edge's bearing is read from the mixed returns at a jump (``edges.py``):
-    the centre of the mixed beam (unbiased, σ = footprint/√12) or the range-weighted
-    fraction of the footprint on the plate (sub-beam, biased by unequal reflectances)."""
+    edge_model: Literal["auto", "beam_centre", "mixed_fraction", "interval"] = "auto"
+    """How an edge's bearing is read at a jump (``edges.py``): ``auto`` chooses per session
+    from what the scans show at depth edges (``edge_response.py``; decision record
+    ``docs/decisions/22-edge-model-from-data.md``); ``mixed_fraction`` the range-weighted
+    fraction of the footprint on the plate (sub-beam, biased by unequal reflectances);
+    ``beam_centre`` the centre of the mixed beam; ``interval`` the middle between the last
+    beam on the plate and the first beyond it (lasers with pure returns)."""
     beam_footprint: float = Field(1.0, gt=0.0)
     """Width of a beam's footprint in angle increments; the edge model assumes a uniform
     energy profile over it when it reads an edge position from a mixed return."""
@@ -101,6 +104,15 @@ class JointSettings(_Section):
     board_edges: bool = False
     """Use the chessboard's left/right outline as edges; off by default because the physical
     ``board_size`` of a home-made board is rarely known to the millimetre."""
+    edge_offset: bool = True
+    """Estimate one bearing offset of every edge (outward from its plate, in footprints)
+    for the session: where inside a beam's footprint the laser switches from the plate to
+    the background is a property of the laser (first echo, last echo, energy threshold)
+    that the scans alone do not show; its uncertainty enters the covariance of ``T_CL``
+    (``docs/decisions/22-edge-model-from-data.md``)."""
+    edge_offset_prior: float = Field(0.5, gt=0.0)
+    """Prior σ of that offset in footprints: a first or last echo moves an edge by up to
+    half a footprint."""
     ring_sigma_px: float | None = Field(None, gt=0.0)
     """Pixel noise of a ring centre or chessboard corner; ``None`` estimates it from the
     per-view pose fits."""
@@ -147,8 +159,10 @@ class CalibrateConfig(_Section):
     overlay_scale: float = Field(0.5, gt=0.0, le=1.0)
     """Size of the overlay images relative to the camera's (0.5: a quarter of the pixels,
     four times faster to write; 1: full resolution)."""
-    bootstrap: int = Field(0, ge=0)
-    """Bootstrap resamples of the accepted views (joint, or the chosen method), whose spread
-    of ``T_CL`` goes into ``calibrate_metrics.json``; 0 = none."""
+    bootstrap: int = Field(20, ge=0)
+    """Bootstrap resamples of the accepted views (joint, or the chosen method): their spread
+    of ``T_CL`` goes into ``calibrate_metrics.json`` and, where it exceeds the method's own
+    σ, into the reported covariance (``honest_sigma.py``,
+    ``docs/decisions/22-honest-sigma.md``); 0 = none (the formal covariance unchecked)."""
     seed: int = 0
     """Seed of the bootstrap resampling (outputs stay byte-identical for the same inputs)."""

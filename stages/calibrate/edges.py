@@ -4,7 +4,7 @@ A beam whose footprint falls partly on the near plate and partly on what
 lies behind reports a range between the two (``r = f·r_near + (1 − f)·r_far``,
 f the fraction of the beam's *energy* from the near plate).  Two readings:
 
-* ``beam_centre`` (default): the edge lies inside the footprint of the mixed
+* ``beam_centre``: the edge lies inside the footprint of the mixed
   beam(s): their centre, uncertain uniformly over their width (σ = width/√12).
   Unbiased whatever the two surfaces reflect.
 * ``mixed_fraction``: read f from each beam around the jump; with footprints
@@ -13,6 +13,14 @@ f the fraction of the beam's *energy* from the near plate).  Two readings:
   energy fraction, not the area fraction, so two surfaces of different
   reflectance bias it (measured on the simulator: 0.1–0.17 beam increments,
   with a consistent sign per edge).
+* ``interval``: lasers that report pure returns (thin beams, first / last /
+  strongest echo) give no beam between the surfaces; the edge lies somewhere
+  between the last beam on the plate and the first wholly beyond it: the
+  middle, σ = that width/√12.  Where inside the footprint an echo laser switches
+  surfaces (a first echo reads the plate wider) is one unknown of the session,
+  estimated by the joint refinement (``Edge.outward``).
+* ``auto`` (default): chosen per session from the scans (``edge_response.py``);
+  ``mixed_fraction`` until then.
 
 When nothing returns from behind (the far side is out of range), only the
 last beam on the plate is known: the edge lies uniformly between it and the
@@ -83,10 +91,20 @@ def edge_at(
     sig = scan.sigma[beams]
     r_near = near.range_at(scan.angles[beams])
     r_far = far_ranges(scan, beams, far)
-    e, var = 0.5, 1.0 / 12.0
+    e, var = 0.5, settings.beam_footprint**2 / 12.0
     mixed = False
+    transition: int | None = None
     if r_far is not None and len(beams) > 1:
         gap = r_far - r_near
+        clear = np.abs(gap) > 10.0 * sig
+        between = (
+            np.isfinite(r)
+            & (np.abs(r - r_near) > CONSISTENT_SIGMA * sig)
+            & (np.abs(r - r_far) > CONSISTENT_SIGMA * sig)
+            & ((r - r_near) * (r_far - r) > 0.0)
+        )
+        if bool(np.all(clear[:2])):
+            transition = int(np.sum(between & clear))
         with np.errstate(invalid="ignore", divide="ignore"):
             f = np.where(np.abs(gap) > 1e-6, (r_far - r) / gap, np.nan)
         on_far = ~np.isfinite(r) | (np.abs(r - r_far) < CONSISTENT_SIGMA * sig)
@@ -104,9 +122,13 @@ def edge_at(
             var_f += (sig[k] / max(abs(gap[k]), 1e-6)) ** 2
         if f_used[0] < 1.0:
             var_f += (sig[0] / max(abs(gap[0]), 1e-6)) ** 2
-        if var_f > 0.0 and np.isfinite(f_used).all():
+        if settings.edge_model == "interval" and m > 1:
+            # Beams between the last pure plate beam and the first pure far one (averaged
+            # jittered scans, an echo chosen at random): the edge lies anywhere between.
+            e, var = 0.5 * m, (m * settings.beam_footprint) ** 2 / 12.0
+        elif var_f > 0.0 and np.isfinite(f_used).all() and settings.edge_model != "interval":
             mixed = True
-            if settings.edge_model == "mixed_fraction":
+            if settings.edge_model in ("mixed_fraction", "auto"):
                 e = float(np.clip(f_used.sum() - 0.5, -0.5, m + 0.5))
                 var = var_f + settings.edge_model_sigma**2
             else:
@@ -119,4 +141,11 @@ def edge_at(
                 var = ((hi - lo + 1) * settings.beam_footprint) ** 2 / 12.0
     bearing = scan.angle_at(end + direction * e)
     sigma = math.sqrt(var) * abs(scan.angle_increment)
-    return Edge(bearing=bearing, sigma=sigma, point_L=line_point(near, bearing), mixed=mixed)
+    return Edge(
+        bearing=bearing,
+        sigma=sigma,
+        point_L=line_point(near, bearing),
+        mixed=mixed,
+        outward=float(direction * scan.angle_increment),
+        transition_beams=transition,
+    )

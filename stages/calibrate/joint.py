@@ -18,6 +18,7 @@ limits are reported as poorly constrained, by name.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from hybridnav.stages.calibrate.config import CalibrateConfig
@@ -44,6 +45,7 @@ EDGE_OUTLIER_SIGMA = 6.0
 
 
 def _poses(x: np.ndarray, T0_CL: np.ndarray, T0_v: np.ndarray):
+    x = x[: 6 + 6 * len(T0_v)]  # the edge offset, when estimated, comes last
     d = x[:6]
     R_CL = T0_CL[:3, :3] @ Rotation.from_rotvec(d[:3]).as_matrix()
     t_CL = T0_CL[:3, 3] + T0_CL[:3, :3] @ d[3:]
@@ -54,8 +56,15 @@ def _poses(x: np.ndarray, T0_CL: np.ndarray, T0_v: np.ndarray):
     return R_CL, t_CL, R_v, t_v
 
 
-def residuals(x: np.ndarray, data: JointData, T0_CL: np.ndarray, K: np.ndarray) -> np.ndarray:
-    """Whitened residuals: target points (2 each), plate ranges, edge bearings."""
+def residuals(
+    x: np.ndarray,
+    data: JointData,
+    T0_CL: np.ndarray,
+    K: np.ndarray,
+    offset_sigma: float | None = None,
+) -> np.ndarray:
+    """Whitened residuals: target points (2 each), plate ranges, edge bearings, and with
+    ``offset_sigma`` (angle increments) the prior of the session's edge offset ``x[-1]``."""
     R_CL, t_CL, R_v, t_v = _poses(x, T0_CL, data.T0_C_O)
     # Target points in the image.
     i = data.tgt_view
@@ -80,15 +89,22 @@ def residuals(x: np.ndarray, data: JointData, T0_CL: np.ndarray, K: np.ndarray) 
         s = -P[:, 2] / D[:, 2]
     X = P + s[:, None] * D
     th = np.arctan2(X[:, 1], X[:, 0])
-    d_th = (th - data.ed_theta + np.pi) % (2.0 * np.pi) - np.pi
+    measured = data.ed_theta
+    if offset_sigma is not None:
+        measured = measured - data.ed_outward * x[-1]  # x[-1]: how far out edges read
+    d_th = (th - measured + np.pi) % (2.0 * np.pi) - np.pi
     r_ed = np.nan_to_num(d_th / data.ed_sigma, nan=1e3)
-    return np.concatenate([r_tgt, r_pl, r_ed])
+    if offset_sigma is None:
+        return np.concatenate([r_tgt, r_pl, r_ed])
+    return np.concatenate([r_tgt, r_pl, r_ed, [x[-1] / offset_sigma]])
 
 
-def _sparsity(data: JointData) -> coo_matrix:
-    """Which unknowns each residual depends on: its view's pose, and T_CL for laser residuals."""
+def _sparsity(data: JointData, offset: bool) -> coo_matrix:
+    """Which unknowns each residual depends on: its view's pose, T_CL for laser residuals,
+    and the edge offset (last unknown) for edge bearings and the offset's prior."""
     row_views = [np.repeat(data.tgt_view, 2), data.pl_view, data.ed_view]
     rows, cols, start = [], [], 0
+    n_x = 6 + 6 * data.n_views
     for kind, views in enumerate(row_views):
         r = start + np.arange(len(views))
         for c in range(6):
@@ -97,14 +113,22 @@ def _sparsity(data: JointData) -> coo_matrix:
             if kind > 0:
                 rows.append(r)
                 cols.append(np.full(len(views), c))
+        if kind == 2 and offset:
+            rows.append(r)
+            cols.append(np.full(len(views), n_x))
         start += len(views)
+    if offset:
+        rows.append(np.array([start]))
+        cols.append(np.array([n_x]))
+        start, n_x = start + 1, n_x + 1
     rows_a, cols_a = np.concatenate(rows), np.concatenate(cols)
-    return coo_matrix((np.ones(len(rows_a)), (rows_a, cols_a)), shape=(start, 6 + 6 * data.n_views))
+    return coo_matrix((np.ones(len(rows_a)), (rows_a, cols_a)), shape=(start, n_x))
 
 
 def view_rms(res: np.ndarray, data: JointData) -> np.ndarray:
-    """RMS whitened residual of each view."""
+    """RMS whitened residual of each view (the offset's prior, if any, is no view's)."""
     idx = np.concatenate([np.repeat(data.tgt_view, 2), data.pl_view, data.ed_view])
+    res = res[: len(idx)]
     sq = np.bincount(idx, weights=res**2, minlength=data.n_views)
     cnt = np.bincount(idx, minlength=data.n_views)
     return np.sqrt(sq / np.maximum(cnt, 1))
@@ -124,41 +148,75 @@ def robust_weights(res: np.ndarray, loss: str, scale: float) -> np.ndarray:
     return np.sqrt(rho1)
 
 
+@dataclass(frozen=True)
+class JointSolution:
+    """The least-squares solution of one round."""
+
+    T_C_L: np.ndarray
+    T_C_O: np.ndarray
+    """(N, 4, 4) plate poses."""
+    covariance: np.ndarray
+    """6×6 of T_CL, the edge offset marginalised out."""
+    residuals: np.ndarray
+    """Whitened, without the offset's prior."""
+    variance_factor: float
+    edge_offset: tuple[float, float] | None
+    """(offset, σ) in angle increments: how far outward from their plates the laser reads
+    edges (a first echo: positive), when estimated."""
+
+
+def offset_prior(data: JointData, config: CalibrateConfig) -> float | None:
+    """Prior σ (angle increments) of the session's edge offset, or ``None`` when not
+    estimated (switched off, or no edge bearing to estimate it from)."""
+    if not config.joint.edge_offset or len(data.ed_view) == 0:
+        return None
+    return config.joint.edge_offset_prior * config.laser_settings.beam_footprint
+
+
 def solve(data: JointData, T0_CL: np.ndarray, K: np.ndarray, config: CalibrateConfig):
-    """Least squares; returns T_CL, plate poses, covariance of T_CL, residuals, variance factor.
+    """Least squares of every view's constraints (``JointSolution``).
 
     The robust loss is applied by iteratively reweighted least squares around
     plain Gauss-Newton solves, which converge in a few iterations where
     SciPy's own robust loss crawls on this problem.
     """
-    x = np.zeros(6 + 6 * data.n_views)
-    sparsity = _sparsity(data)
-    w = np.ones(len(residuals(x, data, T0_CL, K)))
+    prior = offset_prior(data, config)
+    x = np.zeros(6 + 6 * data.n_views + (prior is not None))
+    sparsity = _sparsity(data, prior is not None)
+
+    def f(x_: np.ndarray) -> np.ndarray:
+        return residuals(x_, data, T0_CL, K, prior)
+
+    w = np.ones(len(f(x)))
     sol = None
     for _ in range(IRLS_ROUNDS):
         sol = least_squares(
-            lambda x_, w_=w: residuals(x_, data, T0_CL, K) * w_,
+            lambda x_, w_=w: f(x_) * w_,
             x,
             jac_sparsity=sparsity,
             x_scale="jac",
             max_nfev=100,
         )
         x = sol.x
-        w_new = robust_weights(
-            residuals(x, data, T0_CL, K), config.joint.loss, config.joint.loss_scale
-        )
+        w_new = robust_weights(f(x), config.joint.loss, config.joint.loss_scale)
+        if prior is not None:
+            w_new[-1] = 1.0  # the prior is not an outlier
         if np.max(np.abs(w_new - w)) < 1e-3:
             break
         w = w_new
     assert sol is not None
     J = sol.jac.toarray() if hasattr(sol.jac, "toarray") else np.asarray(sol.jac)
-    res = residuals(x, data, T0_CL, K)
-    dof = max(len(res) - len(x), 1)
-    s2 = float(np.sum((res * w) ** 2) / dof)
+    res = f(x)
+    n_obs = len(res) - (prior is not None)
+    dof = max(n_obs - (6 + 6 * data.n_views), 1)
+    s2 = float(np.sum((res[:n_obs] * w[:n_obs]) ** 2) / dof)
     cov_full = information_inverse(J.T @ J) * max(1.0, s2)
     T_CL = retract(T0_CL, x[:6])
     T_v = np.array([retract(T, x[6 + 6 * i : 12 + 6 * i]) for i, T in enumerate(data.T0_C_O)])
-    return T_CL, T_v, cov_full[:6, :6], res, s2
+    offset = None
+    if prior is not None:
+        offset = (float(x[-1]), float(math.sqrt(max(cov_full[-1, -1], 0.0))))
+    return JointSolution(T_CL, T_v, cov_full[:6, :6], res[:n_obs], s2, offset)
 
 
 def weak_directions(cov: np.ndarray, config: CalibrateConfig) -> list[str]:
@@ -217,7 +275,8 @@ def calibrate_joint(
             config.joint.board_edges,
             config.joint.ring_sigma_px,
         )
-        T_CL, _, cov, res, s2 = solve(data, T_CL, K, config)
+        sol = solve(data, T_CL, K, config)
+        T_CL, cov, res, s2 = sol.T_C_L, sol.covariance, sol.residuals, sol.variance_factor
         rms = view_rms(res, data)
         bad = robust_outliers(rms, config.outlier_sigma, floor=3.0)
         reasons = {i: f"outlier: joint residual {rms[i]:.1f} sigma" for i in np.flatnonzero(bad)}
@@ -251,4 +310,5 @@ def calibrate_joint(
         laser_rms_m=float(np.sqrt(np.mean(laser_res**2))) if n_p else None,
         reprojection_rms_px=float(np.sqrt(np.mean(tgt_res**2))) if n_t else None,
         warnings=tuple(warnings),
+        edge_offset=sol.edge_offset,
     )

@@ -76,6 +76,8 @@ class JointData:
     ed_D: np.ndarray
     ed_theta: np.ndarray
     ed_sigma: np.ndarray
+    ed_outward: np.ndarray
+    """(E,) bearing change per angle increment away from each edge's plate (rad)."""
     ed_name: tuple[str, ...] = ()
     """Name of each edge (p2, p3, …), for the outlier messages."""
 
@@ -134,7 +136,7 @@ def build(
     lines = edge_lines_O(stand)
     tv, tO, tpx = [], [], []
     pv, pdir, pr, ps, px0 = [], [], [], [], []
-    ev, eP, eD, eth, es, en = [], [], [], [], [], []
+    ev, eP, eD, eth, es, en, eo = [], [], [], [], [], [], []
     for i, v in enumerate(views):
         assert v.target is not None and v.laser is not None
         n = len(v.target.points_O)
@@ -162,6 +164,7 @@ def build(
             eth.append(edge.bearing)
             es.append(edge.sigma)
             en.append(name)
+            eo.append(edge.outward)
     sigma = target_sigma(views) if sigma_px is None else sigma_px
 
     def cat(parts, shape):
@@ -184,5 +187,6 @@ def build(
         ed_D=np.asarray(eD, dtype=float).reshape(-1, 3),
         ed_theta=np.asarray(eth, dtype=float),
         ed_sigma=np.asarray(es, dtype=float),
+        ed_outward=np.asarray(eo, dtype=float),
         ed_name=tuple(en),
     )

@@ -53,6 +53,13 @@ class Edge:
     """(2,) the edge point on the near plate's fitted line (x, y in L)."""
     mixed: bool
     """True when a mixed return gave the sub-beam position."""
+    outward: float = 0.0
+    """Bearing change of one angle increment away from the near plate (rad, signed; 0
+    unknown): a laser that reads every edge too far out (first echo) shifts it this way."""
+    transition_beams: int | None = None
+    """Beams whose range lies clearly between the near and the far surface (more than 3σ
+    from both) at a clear jump; ``None`` when nothing was seen behind the edge.  The
+    evidence of what the laser does at depth edges (``edge_response.py``)."""
 
 
 @dataclass(frozen=True)

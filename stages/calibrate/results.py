@@ -38,6 +38,9 @@ class MethodResult:
     warnings: tuple[str, ...] = ()
     features: dict[int, dict[str, float | str]] = field(default_factory=dict)
     """Per view: p23, p34, p34_line, pB3, alpha_root (paper and hoang)."""
+    edge_offset: tuple[float, float] | None = None
+    """Joint: the session's edge offset and its σ (angle increments, outward from the
+    plates), when estimated."""
 
     @property
     def used(self) -> int:

@@ -11,6 +11,7 @@ from hybridnav.pipeline.stage import StageContext
 from hybridnav.stages.calibrate.bootstrap import bootstrap_spread
 from hybridnav.stages.calibrate.calibrate import CalibrationRun, calibrate_dataset
 from hybridnav.stages.calibrate.config import CalibrateConfig
+from hybridnav.stages.calibrate.honest_sigma import reconcile
 from hybridnav.stages.calibrate.metrics import method_metrics
 from hybridnav.stages.calibrate.outputs import (
     stand_poses_csv,
@@ -45,6 +46,7 @@ def metrics_document(run: CalibrationRun, ds: Dataset, config: CalibrateConfig) 
             m: method_metrics(r, run.views, run.stand, K, truth) for m, r in run.results.items()
         },
         "failures": dict(run.failures),
+        "edge_response": run.edge_response.as_dict() if run.edge_response else None,
         "nominal_guide": run.guess is not None,
         "has_truth": bool(truth is not None and truth.T_C_L is not None),
     }
@@ -53,7 +55,17 @@ def metrics_document(run: CalibrationRun, ds: Dataset, config: CalibrateConfig) 
 def write_outputs(
     folder, run: CalibrationRun, raw: list[RawView], ds: Dataset, config: CalibrateConfig
 ) -> dict[str, Any]:
-    """Every output file of the stage into ``folder``; returns the metrics document."""
+    """Every output file of the stage into ``folder``; returns the metrics document.
+
+    The view bootstrap runs first: where it is wider than the chosen method's covariance,
+    the covariance written to ``calibration.yaml`` is the wider (``honest_sigma.py``).
+    """
+    spread, honest = None, None
+    if config.bootstrap > 0:
+        t0 = time.perf_counter()
+        spread = bootstrap_spread(run, ds.cameras[config.camera].K, config)
+        spread["wall_s"] = time.perf_counter() - t0
+        run.results[run.chosen], honest = reconcile(run.results[run.chosen], spread)
     write_calibrations(folder, run, config)
     write_text(folder / "calibration_views.csv", views_csv(run))
     write_text(folder / "calibration_stand_poses.csv", stand_poses_csv(run))
@@ -76,10 +88,10 @@ def write_outputs(
             statuses,
             config.overlay_scale,
         )
-    if config.bootstrap > 0:
-        t0 = time.perf_counter()
-        metrics["bootstrap"] = bootstrap_spread(run, ds.cameras[config.camera].K, config)
-        metrics["bootstrap"]["wall_s"] = time.perf_counter() - t0
+    if spread is not None:
+        metrics["bootstrap"] = spread
+    if honest is not None:
+        metrics["honest_sigma"] = {"method": run.chosen, **honest.as_dict()}
     metrics["timings_s"] = dict(run.timings)
     write_json(folder / "calibrate_metrics.json", metrics)
     return metrics
