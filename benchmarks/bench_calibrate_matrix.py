@@ -41,7 +41,6 @@ from hybridnav.datasets.simulate.calibration import (
 from hybridnav.datasets.simulate.laser_model import LaserModel
 from hybridnav.datasets.stands import Hoang2014Stand, Morozov2024Stand
 from hybridnav.pipeline.errors import CalibrationError
-from hybridnav.stages.calibrate.bootstrap import bootstrap_spread
 from hybridnav.stages.calibrate.calibrate import calibrate_views
 from hybridnav.stages.calibrate.config import CalibrateConfig
 from hybridnav.stages.calibrate.metrics import method_metrics
@@ -123,8 +122,9 @@ def run_cell(session: CleanSession, targets: list, config: CalibrateConfig) -> d
     out: dict = {"methods": {}, "failures": dict(run.failures)}
     for m, res in run.results.items():
         out["methods"][m] = method_metrics(res, run.views, stand, session.camera.K, truth)
-    if config.bootstrap > 0:
-        out["bootstrap"] = bootstrap_spread(run, session.camera.K, config)
+    joint = run.results.get("joint")
+    if joint is not None and joint.honest_sigma is not None:
+        out["honest_sigma"] = joint.honest_sigma.as_dict()
     if run.edge_response is not None:
         out["edge_response"] = run.edge_response.as_dict()
     joint = run.results.get("joint")
@@ -176,7 +176,9 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=None, help="seeds per stand (default 3)")
     parser.add_argument("--stands", nargs="*", default=None, choices=sorted(STANDS))
     parser.add_argument("--models", nargs="*", default=None, choices=list(LASER_MODELS))
-    parser.add_argument("--bootstrap", type=int, default=None, help="joint view resamples")
+    parser.add_argument(
+        "--bootstrap", type=int, default=None, help="joint view resamples (default: config's)"
+    )
     parser.add_argument("--out", type=Path, default=RESULT)
     args = parser.parse_args()
     seeds = args.seeds or (1 if args.quick else 3)
@@ -201,6 +203,7 @@ def main() -> None:
                 row = run_cell(session, targets, config)
                 cells[stand][name].append(row)
                 joint = row.get("methods", {}).get("joint")
+                hs = row.get("honest_sigma") or {}
                 what = (
                     f"joint δ_t {100 * joint['delta_t']:.2f} %, rot "
                     f"{joint['rotation_error_deg']:.3f}°, err/σ "
@@ -212,6 +215,10 @@ def main() -> None:
                 off = row.get("edge_offset_increments")
                 what += f"  [{er.get('model')} share {er.get('mixed_share')}"
                 what += f" offset {off[0]:+.2f}±{off[1]:.2f}]" if off else "]"
+                if hs.get("bootstrap_over_formal"):
+                    what += " boot/formal " + " ".join(
+                        f"{x:.1f}" for x in hs["bootstrap_over_formal"]
+                    )
                 print(f"  {name:<12} {time.perf_counter() - t1:5.1f} s  {what}", flush=True)
     table = {s: {m: summarise(rows) for m, rows in per.items()} for s, per in cells.items()}
     print_table(table)

@@ -18,10 +18,11 @@ limits are reported as poorly constrained, by name.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from hybridnav.stages.calibrate.config import CalibrateConfig
+from hybridnav.stages.calibrate.honest_sigma import reconcile
 from hybridnav.stages.calibrate.jointdata import JointData, build
 from hybridnav.stages.calibrate.observations import View
 from hybridnav.stages.calibrate.posemath import information_inverse, retract
@@ -32,6 +33,7 @@ from hybridnav.stages.calibrate.results import (
     require_views,
     robust_outliers,
 )
+from hybridnav.stages.calibrate.view_bootstrap import linear_view_bootstrap
 from scipy.optimize import least_squares
 from scipy.sparse import coo_matrix
 from scipy.spatial.transform import Rotation
@@ -163,6 +165,10 @@ class JointSolution:
     edge_offset: tuple[float, float] | None
     """(offset, σ) in angle increments: how far outward from their plates the laser reads
     edges (a first echo: positive), when estimated."""
+    jacobian: np.ndarray
+    """Of the robust-weighted residuals (prior row included) at the solution."""
+    weighted: np.ndarray
+    """The robust-weighted whitened residuals (prior row included) at the solution."""
 
 
 def offset_prior(data: JointData, config: CalibrateConfig) -> float | None:
@@ -216,7 +222,7 @@ def solve(data: JointData, T0_CL: np.ndarray, K: np.ndarray, config: CalibrateCo
     offset = None
     if prior is not None:
         offset = (float(x[-1]), float(math.sqrt(max(cov_full[-1, -1], 0.0))))
-    return JointSolution(T_CL, T_v, cov_full[:6, :6], res[:n_obs], s2, offset)
+    return JointSolution(T_CL, T_v, cov_full[:6, :6], res[:n_obs], s2, offset, J, res * w)
 
 
 def weak_directions(cov: np.ndarray, config: CalibrateConfig) -> list[str]:
@@ -298,11 +304,19 @@ def calibrate_joint(
     laser_res = res[n_t : n_t + n_p] * data.pl_sigma
     tgt_res = res[:n_t] * data.tgt_sigma
     warnings = weak_directions(cov, config)
+    spread = None
+    if config.bootstrap > 0:
+        rows = np.concatenate([np.repeat(data.tgt_view, 2), data.pl_view, data.ed_view])
+        rows = np.concatenate([rows, np.full(len(sol.weighted) - len(rows), -1)])
+        rng = np.random.default_rng([config.seed, 7])
+        spread = linear_view_bootstrap(
+            sol.jacobian, sol.weighted, rows, data.n_views, config.bootstrap, rng
+        )
     if s2 > 4.0:
         warnings.append(
             f"joint: residuals {math.sqrt(s2):.1f}× larger than the noise model; covariance scaled"
         )
-    return MethodResult(
+    result = MethodResult(
         method="joint",
         T_C_L=T_CL,
         covariance=cov,
@@ -312,3 +326,7 @@ def calibrate_joint(
         warnings=tuple(warnings),
         edge_offset=sol.edge_offset,
     )
+    if spread is None:
+        return result
+    result, honest = reconcile(result, spread)
+    return replace(result, bootstrap=spread, honest_sigma=honest)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from hybridnav.pipeline.errors import CalibrationError
@@ -41,6 +42,10 @@ class MethodResult:
     edge_offset: tuple[float, float] | None = None
     """Joint: the session's edge offset and its σ (angle increments, outward from the
     plates), when estimated."""
+    bootstrap: dict[str, Any] | None = None
+    """Joint: the spread of ``T_CL`` over view resamples (``view_bootstrap.py``)."""
+    honest_sigma: Any = None
+    """Joint: formal σ beside the bootstrap's and the one reported (``HonestSigma``)."""
 
     @property
     def used(self) -> int:

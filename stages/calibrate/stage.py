@@ -60,12 +60,13 @@ def write_outputs(
     The view bootstrap runs first: where it is wider than the chosen method's covariance,
     the covariance written to ``calibration.yaml`` is the wider (``honest_sigma.py``).
     """
-    spread, honest = None, None
-    if config.bootstrap > 0:
+    chosen = run.results[run.chosen]
+    spread, honest = chosen.bootstrap, chosen.honest_sigma
+    if config.bootstrap > 0 and spread is None:  # a method without its own bootstrap
         t0 = time.perf_counter()
         spread = bootstrap_spread(run, ds.cameras[config.camera].K, config)
         spread["wall_s"] = time.perf_counter() - t0
-        run.results[run.chosen], honest = reconcile(run.results[run.chosen], spread)
+        run.results[run.chosen], honest = reconcile(chosen, spread)
     write_calibrations(folder, run, config)
     write_text(folder / "calibration_views.csv", views_csv(run))
     write_text(folder / "calibration_stand_poses.csv", stand_poses_csv(run))
