@@ -73,6 +73,8 @@ PAPER_METHOD = {
     "hoang": PAPER["delta_t_percent"]["hoang2014"],
 }
 """The paper's own δ_t (%) of its method (modified stand) and of Hoang's (original stand)."""
+VIEWS, SCANS = 20, 10
+"""Views per session (a fifth invalid on purpose) and scans per view."""
 RESULT = Path(__file__).parent / "results" / "bench_calibrate_matrix.json"
 
 
@@ -187,14 +189,13 @@ def main() -> None:
     config = CalibrateConfig(overlays=False)
     if args.bootstrap is not None:
         config = config.model_copy(update={"bootstrap": args.bootstrap})
-    views, scans = 20, 10
     t_start = time.perf_counter()
     cells: dict[str, dict[str, list[dict]]] = defaultdict(lambda: defaultdict(list))
     for stand in stands:
         for k in range(seeds):
             seed = SEED_BASE + 10 * k + (0 if stand == "morozov2024" else 5)
             t0 = time.perf_counter()
-            base, targets = render(stand, seed, views, scans)
+            base, targets = render(stand, seed, VIEWS, SCANS)
             print(f"{stand} seed {seed}: rendered in {time.perf_counter() - t0:.0f} s", flush=True)
             for name in models:
                 subrays, model = LASER_MODELS[name]
@@ -220,15 +221,31 @@ def main() -> None:
                         f"{x:.1f}" for x in hs["bootstrap_over_formal"]
                     )
                 print(f"  {name:<12} {time.perf_counter() - t1:5.1f} s  {what}", flush=True)
-    table = {s: {m: summarise(rows) for m, rows in per.items()} for s, per in cells.items()}
+                write_result(args.out, cells, models, stands, seeds, config, t_start, False)
+    table = write_result(args.out, cells, models, stands, seeds, config, t_start, True)
     print_table(table)
+    print(f"\nwrote {args.out} ({time.perf_counter() - t_start:.0f} s)")
+
+
+def write_result(
+    out: Path,
+    cells: dict,
+    models: list[str],
+    stands: list[str],
+    seeds: int,
+    config: CalibrateConfig,
+    t_start: float,
+    complete: bool,
+) -> dict:
+    """Write the JSON result (after every cell, so that an interrupted run keeps its cells)."""
+    table = {s: {m: summarise(rows) for m, rows in per.items()} for s, per in cells.items()}
     figures = {"cells": table, "worst": worst_cells(table), "paper": PAPER["delta_t_percent"]}
     figures["targets_met"] = targets_met(table)
     digest = hashlib.sha256(
         json.dumps(
             {"models": {m: [s, LASER_MODELS[m][1].model_dump()] for m, s in
                         ((m, LASER_MODELS[m][0]) for m in models)},
-             "stands": stands, "seeds": seeds, "views": views, "scans": scans,
+             "stands": stands, "seeds": seeds, "views": VIEWS, "scans": SCANS,
              "config": config.model_dump(mode="json")}, sort_keys=True, default=str
         ).encode()
     ).hexdigest()[:16]  # fmt: skip
@@ -241,10 +258,11 @@ def main() -> None:
         "figures": figures,
         "raw": {s: dict(per) for s, per in cells.items()},
         "wall_s": time.perf_counter() - t_start,
+        "complete": complete,
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(doc, indent=1, default=float) + "\n")
-    print(f"\nwrote {args.out} ({time.perf_counter() - t_start:.0f} s)")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(doc, indent=1, default=float) + "\n")
+    return table
 
 
 def worst_cells(table: dict) -> dict[str, dict]:

@@ -105,11 +105,11 @@ class JointSettings(_Section):
     """Use the chessboard's left/right outline as edges; off by default because the physical
     ``board_size`` of a home-made board is rarely known to the millimetre."""
     edge_offset: bool = True
-    """Estimate one bearing offset of every edge (outward from its plate, in footprints)
-    for the session: where inside a beam's footprint the laser switches from the plate to
-    the background is a property of the laser (first echo, last echo, energy threshold)
-    that the scans alone do not show; its uncertainty enters the covariance of ``T_CL``
-    (``docs/decisions/22-edge-model-from-data.md``)."""
+    """With the ``interval`` edge model (pure returns), estimate one bearing offset of every
+    edge (outward from its plate) for the session: where inside a beam's footprint an echo
+    laser switches from the plate to the background (first echo, last echo) is a property
+    of the laser that the scans alone do not show; its uncertainty enters the covariance of
+    ``T_CL`` (``docs/decisions/22-edge-model-from-data.md``)."""
     edge_offset_prior: float = Field(0.5, gt=0.0)
     """Prior σ of that offset in footprints: a first or last echo moves an edge by up to
     half a footprint."""

@@ -24,6 +24,9 @@ from hybridnav.stages.calibrate.observations import View
 
 MIXED_SHARE = 0.5
 """At least this share of edges with a beam between the surfaces: mixed returns."""
+WIDE_FOOTPRINT = 1.5
+"""Mixed beams per edge above which the footprint is taken as that wide (a one-increment
+footprint straddles one edge with one or two beams)."""
 MIN_EDGES = 6
 """Fewer measured edges than this decide nothing: the configured fallback is kept."""
 
@@ -81,7 +84,8 @@ def detect_edge_response(views: list[View], settings: LaserSettings) -> EdgeResp
             "mixed_fraction kept",
         )  # fmt: skip
     if share >= MIXED_SHARE:
-        footprint = max(settings.beam_footprint, float(width or 1.0))
+        wide = width is not None and width > WIDE_FOOTPRINT
+        footprint = max(settings.beam_footprint, float(width)) if wide else settings.beam_footprint
         return EdgeResponse(
             "mixed_fraction", n, share, width, footprint,
             f"{100 * share:.0f} % of {n} edges show beams between the near and far surface "

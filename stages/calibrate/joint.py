@@ -173,8 +173,14 @@ class JointSolution:
 
 def offset_prior(data: JointData, config: CalibrateConfig) -> float | None:
     """Prior σ (angle increments) of the session's edge offset, or ``None`` when not
-    estimated (switched off, or no edge bearing to estimate it from)."""
-    if not config.joint.edge_offset or len(data.ed_view) == 0:
+    estimated: switched off, no edge bearing to estimate it from, or an edge model that
+    reads the edge's position from mixed returns (the fraction measures it; an offset
+    there only trades against the laser's z axis, ``docs/decisions/22-edge-model-from-data.md``)."""
+    if (
+        not config.joint.edge_offset
+        or len(data.ed_view) == 0
+        or config.laser_settings.edge_model != "interval"
+    ):
         return None
     return config.joint.edge_offset_prior * config.laser_settings.beam_footprint
 
