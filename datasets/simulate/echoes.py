@@ -30,7 +30,8 @@ def echoes(
     order = np.argsort(t_hit, axis=1, kind="stable")
     t = np.take_along_axis(t_hit, order, axis=1)
     e = np.where(np.isfinite(t), np.take_along_axis(energy, order, axis=1), 0.0)
-    gaps = np.diff(t, axis=1) > separation
+    with np.errstate(invalid="ignore"):  # inf − inf between two misses: no gap
+        gaps = np.diff(t, axis=1) > separation
     group = np.concatenate([np.zeros((n_beams, 1), int), np.cumsum(gaps, axis=1)], axis=1)
     t0 = np.where(np.isfinite(t), t, 0.0)
     e_out = np.zeros((n_beams, n_sub))
