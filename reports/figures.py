@@ -18,7 +18,6 @@ import cv2
 import numpy as np
 from hybridnav.datasets.errors import StageError
 from hybridnav.reports.document import FigureRef
-from hybridnav.reports.trajectory import Consistency
 from hybridnav.stages.fuse.metrics import Consistency, TrajectoryErrors
 from matplotlib import colormaps
 from matplotlib.backends.backend_agg import FigureCanvasAgg
