@@ -247,7 +247,7 @@ def test_misleading_calibrate_on_a_navigation_session_exits_2(make_dataset, tmp_
 
 
 def test_tracebacks_a_truncated_tum_file_is_bad_input(tmp_path) -> None:
-    from hybridnav.reports.trajectory import read_tum
+    from hybridnav.stages.fuse.metrics import read_tum
 
     path = tmp_path / "trajectory_fused.tum"
     path.write_text("0.0 0 0 0 0 0 0 1\n0.1 0 0 0 0 0 0\n")  # the last line cut short
