@@ -18,17 +18,12 @@ writes ``benchmarks/results/bench_calibrate_matrix.json``.
 from __future__ import annotations
 
 import argparse
-import datetime
-import hashlib
-import json
-import os
-import platform
-import subprocess
 import time
 from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
+from hybridnav.benchmarks import results
 from hybridnav.benchmarks.bench_calibrate import PAPER, truth_of
 from hybridnav.datasets.errors import CalibrationError
 from hybridnav.datasets.records import LaserScan
@@ -160,16 +155,6 @@ def summarise(rows: list[dict]) -> dict[str, dict]:
     return out
 
 
-def _commit() -> str:
-    try:
-        return subprocess.run(
-            ["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True,
-            cwd=Path(__file__).parent,
-        ).stdout.strip()  # fmt: skip
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(
         prog="python -m hybridnav.benchmarks.bench_calibrate_matrix", description=__doc__
@@ -241,27 +226,18 @@ def write_result(
     table = {s: {m: summarise(rows) for m, rows in per.items()} for s, per in cells.items()}
     figures = {"cells": table, "worst": worst_cells(table), "paper": PAPER["delta_t_percent"]}
     figures["targets_met"] = targets_met(table)
-    digest = hashlib.sha256(
-        json.dumps(
-            {"models": {m: [s, LASER_MODELS[m][1].model_dump()] for m, s in
-                        ((m, LASER_MODELS[m][0]) for m in models)},
-             "stands": stands, "seeds": seeds, "views": VIEWS, "scans": SCANS,
-             "config": config.model_dump(mode="json")}, sort_keys=True, default=str
-        ).encode()
-    ).hexdigest()[:16]  # fmt: skip
-    doc = {
-        "commit": _commit(),
-        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-        "machine": f"{platform.node()} {platform.machine()} {os.cpu_count()} cores, "
-        f"load {os.getloadavg()[0]:.1f}",
-        "config_digest": digest,
-        "figures": figures,
-        "raw": {s: dict(per) for s, per in cells.items()},
-        "wall_s": time.perf_counter() - t_start,
-        "complete": complete,
+    figures["raw"] = {s: dict(per) for s, per in cells.items()}
+    figures["wall_s"] = time.perf_counter() - t_start
+    figures["complete"] = complete
+    setup = {
+        "models": {m: [LASER_MODELS[m][0], LASER_MODELS[m][1].model_dump()] for m in models},
+        "stands": stands,
+        "seeds": seeds,
+        "views": VIEWS,
+        "scans": SCANS,
+        "calibrate": config.model_dump(mode="json"),
     }
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(doc, indent=1, default=float) + "\n")
+    results.write_result("bench_calibrate_matrix", figures, setup, out.parent)
     return table
 
 
