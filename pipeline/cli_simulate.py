@@ -139,6 +139,12 @@ def navigation_command(
     noise_free: Annotated[
         bool, typer.Option("--noise-free", help="Perfect sensors (no noise, no IMU bias).")
     ] = False,
+    start: Annotated[
+        str, typer.Option(help="rest (2 s standing first) or moving (in motion at t = 0).")
+    ] = "rest",
+    start_offset: Annotated[
+        float, typer.Option(help="Begin the session this many seconds into a longer drive.")
+    ] = 0.0,
     name: Annotated[
         str | None, typer.Option(help="Dataset name (default: the folder's name).")
     ] = None,
@@ -163,6 +169,8 @@ def navigation_command(
         gnss=gnss,
         gnss_sigma_m=gnss_sigma,
         noise_free=noise_free,
+        start=start,
+        start_offset_s=start_offset,
         name=name,
     )
     from hybridnav.datasets.simulate.navigation import simulate_navigation

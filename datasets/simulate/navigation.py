@@ -40,7 +40,7 @@ from hybridnav.datasets.simulate.sensors_render import (
     render_frame,
     render_scans,
 )
-from hybridnav.datasets.simulate.trajectory import VehicleTrajectory
+from hybridnav.datasets.simulate.trajectory import SegmentTrajectory, VehicleTrajectory
 from hybridnav.pipeline.atomic import atomic_dir
 from hybridnav.pipeline.stage import Progress, no_progress
 
@@ -68,7 +68,8 @@ class Session:
 
     config: NavigationSimConfig
     scene: Scene
-    trajectory: VehicleTrajectory
+    trajectory: VehicleTrajectory | SegmentTrajectory
+    """The drive, or the segment of a longer one the session is cut from."""
     rngs: dict[str, np.random.Generator]
     gnss_outages: np.ndarray | None
     """(K, 2) outage windows in seconds when GNSS is simulated."""
@@ -82,7 +83,13 @@ def make_session(config: NavigationSimConfig) -> Session:
     seeds = np.random.SeedSequence(config.seed).spawn(len(STREAMS))
     rngs = {name: np.random.default_rng(s) for name, s in zip(STREAMS, seeds, strict=True)}
     scene = build_scene(config.scene, rngs["scene"])
-    trajectory = plan_drive(scene.roads, config.duration_s, rngs["route"])
+    moving = config.start == "moving"
+    drive = plan_drive(
+        scene.roads, config.start_offset_s + config.duration_s, rngs["route"], moving
+    )
+    trajectory: VehicleTrajectory | SegmentTrajectory = drive
+    if config.start_offset_s > 0.0:
+        trajectory = SegmentTrajectory(drive, config.start_offset_s)
     outages = (
         outage_windows(GnssModel(sigma_m=config.gnss_sigma_m), config.duration_s, rngs["gnss0"])
         if config.gnss

@@ -52,6 +52,12 @@ class NavigationSimConfig(BaseModel):
     gnss: bool = False
     """Write ``gnss0`` fixes with outages (GNSS-denied is the standard case)."""
     gnss_sigma_m: float = Field(1.0, gt=0.0, le=100.0)
+    start: Literal["rest", "moving"] = "rest"
+    """``rest``: the car stands still for the first 2 s (``route.START_STILL_S``);
+    ``moving``: no standing phase, speed and sway present at the first sample (decision 21)."""
+    start_offset_s: float = Field(0.0, ge=0.0, le=MAX_DURATION_S)
+    """Write the session from this time of a longer drive on (a mid-drive segment, which may
+    begin in a turn or while braking); 0 = from the drive's start (decision 21)."""
     noise_free: bool = False
     """Perfect sensors: no IMU noise or bias, no range noise, thin beams, no pixel noise."""
     name: str | None = Field(None, min_length=1)
@@ -74,6 +80,8 @@ OPTION_NAMES = {
     "vertical_laser": "--vertical-laser",
     "gnss": "--gnss",
     "gnss_sigma_m": "--gnss-sigma",
+    "start": "--start",
+    "start_offset_s": "--start-offset",
     "noise_free": "--noise-free",
     "name": "--name",
 }
@@ -91,6 +99,8 @@ def navigation_config(**options: Any) -> NavigationSimConfig:
         value = err.get("input")
         if field == "scene":
             problem = f"unknown scene {value!r} (choose {' or '.join(SCENES)})"
+        elif field == "start":
+            problem = f"unknown start {value!r} (choose rest or moving)"
         elif field == "imu_grade":
             problem = f"unknown IMU grade {value!r} (choose {', '.join(rig.IMU_GRADES)})"
         else:

@@ -31,7 +31,8 @@ SAMPLE_SPACING = 0.5
 """Metres between the route samples the path spline interpolates."""
 
 START_STILL_S = 2.0
-"""The vehicle stands still this long at the start (so an estimator can initialise)."""
+"""With a start at rest, the vehicle stands still this long first (so an estimator can
+initialise); a moving start has no standing phase (``plan_drive(moving_start=True)``)."""
 
 MIN_TRANSITION_S = 1.5
 """Shortest speed transition: keeps the jerk of small speed changes bounded."""
@@ -112,7 +113,9 @@ def _resample(curve: np.ndarray) -> np.ndarray:
     return curve[np.unique(keep)]
 
 
-def _random_walk(net: RoadNetwork, rng: np.random.Generator, min_time_s: float) -> list[_Piece]:
+def _random_walk(
+    net: RoadNetwork, rng: np.random.Generator, min_time_s: float, start_still_s: float
+) -> list[_Piece]:
     """Pieces (streets, intersections, turns) of a random drive lasting at least ``min_time_s``.
 
     The drive's duration is bounded from below by driving every piece at its
@@ -145,7 +148,7 @@ def _random_walk(net: RoadNetwork, rng: np.random.Generator, min_time_s: float) 
         centre, d_in = node(ij), _DIRECTIONS[heading]
         entry = centre - D * d_in
         cruise = float(rng.uniform(*net.cruise_speed))
-        still = START_STILL_S if first else 0.0
+        still = start_still_s if first else 0.0
         pieces.append(_Piece(_line(position, entry), cruise, still))
         first = False
         options = [
@@ -219,11 +222,14 @@ def _cruise_speed(vs: float, ve: float, vmax: float, length: float, a_max: float
     return lo
 
 
-def _speed_plan(lengths: np.ndarray, pieces: list[_Piece], a_max: float) -> SpeedProfile:
+def _speed_plan(
+    lengths: np.ndarray, pieces: list[_Piece], a_max: float, moving_start: bool
+) -> SpeedProfile:
+    """Speed phases of the drive; it starts at rest, or at the first street's cruise speed."""
     n = len(pieces)
     vmax = np.array([p.vmax for p in pieces])
     bound = np.empty(n + 1)
-    bound[0], bound[n] = 0.0, 0.0
+    bound[0], bound[n] = (vmax[0] if moving_start else 0.0), 0.0
     bound[1:n] = np.minimum(vmax[:-1], vmax[1:])
     for k in range(n):
         if pieces[k].stop_before_s > 0.0:
@@ -271,20 +277,25 @@ def fit_path(s: np.ndarray, xy: np.ndarray, window: int = 2000, overlap: int = 2
     return PlanarPath(splines=tuple(splines), starts=np.array(starts), length=float(s[-1]))
 
 
-def plan_drive(net: RoadNetwork, duration_s: float, rng: np.random.Generator) -> VehicleTrajectory:
+def plan_drive(
+    net: RoadNetwork, duration_s: float, rng: np.random.Generator, moving_start: bool = False
+) -> VehicleTrajectory:
     """A random drive through ``net`` lasting at least ``duration_s`` seconds.
 
     The route is made long enough that even at every piece's speed limit the
     drive lasts longer than asked; the caller simulates only ``duration_s``.
+    ``moving_start``: no standing phase, the first sample already at the first street's
+    cruise speed (with the sway that speed brings), as a recording started while driving.
     """
-    pieces = _random_walk(net, rng, duration_s + 30.0)
+    still = 0.0 if moving_start else START_STILL_S
+    pieces = _random_walk(net, rng, duration_s + 30.0, still)
     points = [pieces[0].points] + [p.points[1:] for p in pieces[1:]]
     xy = np.concatenate(points)
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=1))])
     bounds = np.cumsum([0] + [p.points.shape[0] - 1 for p in pieces])
     lengths = np.diff(s[bounds])
     path = fit_path(s, xy)
-    speed = _speed_plan(lengths, pieces, net.max_accel)
+    speed = _speed_plan(lengths, pieces, net.max_accel, moving_start)
     speed = SpeedProfile(
         t0=speed.t0,
         duration=speed.duration,

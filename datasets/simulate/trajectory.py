@@ -240,6 +240,27 @@ class VehicleTrajectory:
         return Kinematics(t=t, p_W_B=p, v_W_B=v, a_W_B=a, R_W_B=R, w_B=w)
 
 
+@dataclass(frozen=True)
+class SegmentTrajectory:
+    """The part of a longer drive that starts ``offset_s`` into it: a session cut out of a
+    long recording, whose first sample may fall in a turn or while braking.  Times are
+    seconds since the segment's start; the drive's own clock is ``t + offset_s``."""
+
+    drive: VehicleTrajectory
+    offset_s: float
+
+    @property
+    def duration_s(self) -> float:
+        return self.drive.duration_s - self.offset_s
+
+    def kinematics(self, t: np.ndarray) -> Kinematics:
+        t = np.asarray(t, dtype=float)
+        k = self.drive.kinematics(t + self.offset_s)
+        return Kinematics(
+            t=t, p_W_B=k.p_W_B, v_W_B=k.v_W_B, a_W_B=k.a_W_B, R_W_B=k.R_W_B, w_B=k.w_B
+        )
+
+
 def _rotation_zyx(
     cos_yaw: np.ndarray, sin_yaw: np.ndarray, pitch: np.ndarray, roll: np.ndarray
 ) -> np.ndarray:
