@@ -61,13 +61,14 @@ class ImuSettings(_Section):
 
 
 class InitSettings(_Section):
-    """Initial state: gravity alignment from the first seconds of IMU data.
+    """Initial state of the first keyframe, from whatever the first seconds give.
 
-    Roll and pitch come from the mean specific force of the first ``window_s``;
-    yaw is zero (the world frame is defined by the initial heading) unless GNSS
-    gives the direction of travel.  The window is tested for standstill: when
-    static, the mean gyro is the initial gyro bias and the velocity is zero;
-    otherwise velocity is unknown (loose prior) and a note says so.
+    In order (``initialise.py``, decision 21): a standstill of ``window_s`` starting
+    within ``static_search_s`` (roll, pitch and gyro bias there, carried back to the first
+    keyframe by the IMU); else the joint laser + IMU solve over ``dynamic_window_s``
+    (velocity, roll, pitch, bias) when its quality passes; else the mean specific force
+    with loose priors.  Yaw is zero (the world frame is defined by the initial heading)
+    unless GNSS gives the direction of travel.
     """
 
     window_s: float = Field(1.0, gt=0.0)
@@ -105,6 +106,28 @@ class InitSettings(_Section):
     """Prior sigma of the zero initial velocity when the window is static (m/s)."""
     velocity_sigma_moving: float = Field(10.0, gt=0.0)
     """Prior sigma of the initial velocity when the window is not static (m/s)."""
+    static_search_s: float = Field(10.0, ge=0.0)
+    """A standstill starting up to this long after the first keyframe is used (0: only one at
+    the start); further away, the IMU's drift over the carry-back outweighs it (decision 21)."""
+    static_laser_speed_m_s: float = Field(0.1, gt=0.0)
+    """A standstill the IMU reports is refused when consecutive laser scans in its window
+    show more than this speed (a steady drive or gentle braking reads like rest to the IMU's
+    test, not to a laser; 1 cm ranges give ICP about 2 mm per 25 ms scan pair)."""
+    dynamic_window_s: float = Field(2.0, gt=0.0)
+    """Seconds of laser scans and IMU data in the initialisation in motion."""
+    dynamic_min_match_share: float = Field(0.8, gt=0.0, le=1.0)
+    """The initialisation in motion needs this share of its consecutive scan matches."""
+    dynamic_max_tilt_sigma_rad: float = Field(0.035, gt=0.0)
+    """... and roll/pitch determined to this σ (an accelerometer bias of ``accel_bias_sigma``
+    alone allows ``accel_bias_sigma / g``: 0.01 rad by default)."""
+    dynamic_max_speed_sigma: float = Field(0.2, gt=0.0)
+    """... and the initial velocity determined to this σ (m/s)."""
+    dynamic_max_chi2_per_dof: float = Field(20.0, gt=0.0)
+    """... and IMU and laser residuals at most this many times their noise (squared, per
+    dimension): more means they disagree (a wrong extrinsic, swapped axes)."""
+    dynamic_prior_inflation: float = Field(3.0, ge=1.0)
+    """The graph's prior on the solved state is its marginal σ times this (the short window's
+    residual correlations make the marginal optimistic)."""
     velocity_sigma_gnss: float = Field(1.0, gt=0.0)
     """Prior sigma of the initial velocity taken from GNSS fixes (m/s)."""
     accel_bias_sigma: float = Field(0.1, gt=0.0)

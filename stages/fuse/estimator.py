@@ -82,6 +82,8 @@ def _run(
         config.init,
         gnss_for_init,
         None if inputs.gauge is None else inputs.gauge(times[:1])[0],
+        inputs.early_scans,
+        config.scan_matching,
     )
     run.notes.extend(init.notes)
     run.factorization = config.solver.factorization

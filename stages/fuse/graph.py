@@ -121,7 +121,11 @@ class FusionGraph:
             self.add(
                 "prior",
                 gtsam.PriorFactorVector(
-                    V(0), init.velocity, gtsam.noiseModel.Isotropic.Sigma(3, init.velocity_sigma)
+                    V(0),
+                    init.velocity,
+                    gtsam.noiseModel.Isotropic.Sigma(3, init.velocity_sigma)
+                    if init.velocity_covariance is None
+                    else gtsam.noiseModel.Gaussian.Covariance(init.velocity_covariance),
                 ),
             )
             self.add(

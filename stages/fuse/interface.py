@@ -14,6 +14,7 @@ import numpy as np
 from hybridnav.datasets.dataset import ImuArrays
 from hybridnav.datasets.gnss import GnssFixes
 from hybridnav.datasets.sensors import ImuConfig
+from hybridnav.stages.fuse.dynamic_init import EarlyScans
 from hybridnav.stages.fuse.graph import FusionGraph
 from hybridnav.stages.fuse.initialise import InitialState
 from hybridnav.stages.fuse.motion import MotionModel
@@ -54,6 +55,8 @@ class FusionInputs:
     """``T_W_B`` at given times, shape (N, 4, 4); its yaw and position at the first keyframe
     fix the world frame (the ground truth, so that outputs share its frame); None: yaw 0 at
     the origin."""
+    early_scans: EarlyScans | None = None
+    """The front end's laser over the first seconds, for the initialisation in motion."""
 
 
 @dataclass

@@ -23,6 +23,7 @@ from hybridnav.pipeline.errors import ConfigError, FusionError
 from hybridnav.pipeline.stage import Stage, StageContext
 from hybridnav.stages.fuse.config import FuseConfig
 from hybridnav.stages.fuse.diagnostics import scan_time_offset
+from hybridnav.stages.fuse.dynamic_init import EarlyScans
 from hybridnav.stages.fuse.estimator import fuse
 from hybridnav.stages.fuse.evaluate import evaluate, scan_match_residuals
 from hybridnav.stages.fuse.frontend import SensorFrontend, SensorRig
@@ -141,7 +142,25 @@ def _truth(ds: Dataset, imu: ImuArrays, max_duration_s: float | None) -> StateTr
     return truth.until(int(imu.t_ns[-1]))
 
 
-def _inputs(ds: Dataset, config: FuseConfig) -> tuple[FusionInputs, StateTrajectory | None]:
+def _early_scans(
+    ds: Dataset, rig: SensorRig, t_start_ns: int, config: FuseConfig
+) -> EarlyScans | None:
+    """The front-end laser's scans over the first seconds (the initialisation in motion
+    reads them before the front end starts)."""
+    if rig.laser_name is None or rig.T_B_L is None:
+        return None
+    horizon = t_start_ns + round((config.init.dynamic_window_s + READ_MARGIN_S) * 1e9)
+    scans = []
+    for scan in ds.scans(rig.laser_name):
+        if scan.t_ns > horizon:
+            break
+        scans.append(scan)
+    return EarlyScans(tuple(scans), np.asarray(rig.T_B_L))
+
+
+def _inputs(
+    ds: Dataset, config: FuseConfig, rig: SensorRig
+) -> tuple[FusionInputs, StateTrajectory | None]:
     imu_name = next(iter(ds.imus), None)
     if imu_name is None:
         raise FusionError(f"{ds.root}: no IMU in the dataset (the graph is built on one)")
@@ -154,7 +173,8 @@ def _inputs(ds: Dataset, config: FuseConfig) -> tuple[FusionInputs, StateTraject
     gauge = None
     if truth is not None and len(truth) > 1 and frame in ("auto", "groundtruth"):
         gauge = truth.poses_at
-    return FusionInputs(imu, ds.imus[imu_name], ds.info.gravity, gnss, gauge), truth
+    early = _early_scans(ds, rig, int(imu.t_ns[0]), config)
+    return FusionInputs(imu, ds.imus[imu_name], ds.info.gravity, gnss, gauge, early), truth
 
 
 def _metrics(
@@ -228,8 +248,8 @@ def run(ctx: StageContext) -> None:
     config = ctx.config
     assert isinstance(config, FuseConfig)
     ds = ctx.dataset
-    inputs, truth = _inputs(ds, config)
     rig = sensor_rig(ds, ctx.calibration, config.ground.laser)
+    inputs, truth = _inputs(ds, config, rig)
     frontend = SensorFrontend(ds, rig, config)
     out = ctx.work_dir
     with (
