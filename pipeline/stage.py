@@ -11,7 +11,7 @@ would trust, and a stage never has to think about atomicity itself.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -39,6 +39,20 @@ def no_progress(total: int, description: str) -> Progress:
     return Progress()
 
 
+DEGRADED_PREFIX = "degraded: "
+"""Start of a stage note that says its result cannot be trusted (see ``degraded_note``)."""
+
+
+def degraded_note(reason: str) -> str:
+    """A note marking the stage's result untrustworthy, with the reason (decision 21)."""
+    return DEGRADED_PREFIX + reason
+
+
+def degraded_reasons(notes: Iterable[str]) -> list[str]:
+    """The reasons of the degraded notes among ``notes`` (also read back from manifests)."""
+    return [n[len(DEGRADED_PREFIX) :] for n in notes if n.startswith(DEGRADED_PREFIX)]
+
+
 @dataclass
 class StageContext:
     """Everything a stage may use.
@@ -51,7 +65,9 @@ class StageContext:
         calibration: a calibration file given on the command line (``--calibration``).
         progress: factory of progress reporters for long loops.
         notes: free-form messages (warnings, skipped-factor counts) the stage wants in the
-            run summary and the report; the runner stores them in the manifest.
+            run summary and the report; the runner stores them in the manifest.  A note
+            made by ``degraded_note`` marks the stage's result untrustworthy: the dataset's
+            status becomes ``degraded`` with it as a reason.
         data_duration_s: time span of the dataset's records in seconds, once a stage
             has measured it (the ingest stage sets it; later stages may read it); the
             runner stores it in every manifest for the report's time-over-real-time.

@@ -394,6 +394,28 @@ class SolverSettings(_Section):
     """Compute the marginal covariance of every keyframe pose."""
 
 
+class TrustSettings(_Section):
+    """Checks of the solved trajectory without ground truth (``trust.py``, decision 21): a
+    solution failing one is reported ``degraded`` with the reason, never as a plain ok."""
+
+    max_scan_refused_share: float = Field(0.5, gt=0.0, le=1.0)
+    """More scan matches refused than this share: the laser contradicts the estimate."""
+    max_hybrid_refused_share: float = Field(0.5, gt=0.0, le=1.0)
+    """More hybrid ranges refused against their landmark than this share."""
+    laser_residual_share: float = Field(0.05, gt=0.0)
+    """Accepted matches may differ from the solved relative pose by this share of the step
+    (median over the matches) ..."""
+    laser_residual_floor_m: float = Field(0.02, gt=0.0)
+    """... or by this much, whichever is larger."""
+    window_s: float = Field(5.0, gt=0.0)
+    """Windows over which the solution is compared with the IMU's own prediction."""
+    imu_chi2_factor: float = Field(10.0, gt=0.0)
+    """The windows' median χ² (9 dof) may reach this many times its 99 % bound: the
+    declared IMU noise leaves out the bias walk within a window and vibration."""
+    max_speed_m_s: float = Field(100.0, gt=0.0)
+    """A solved speed above this is divergence: nothing usable (exit code 4)."""
+
+
 class FuseConfig(_Section):
     """The fuse stage's section of the run config."""
 
@@ -419,6 +441,8 @@ class FuseConfig(_Section):
     """Facade factors from both lasers."""
     solver: SolverSettings = SolverSettings()
     """Optimisation."""
+    trust: TrustSettings = TrustSettings()
+    """Whether the solution can be trusted (no ground truth needed)."""
     max_duration_s: float | None = Field(None, gt=0.0)
     """Fuse only this many seconds from the session start (None: all of it)."""
     dense_decimation: int = Field(1, ge=1)

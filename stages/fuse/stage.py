@@ -20,16 +20,19 @@ from hybridnav.datasets.geometry import invert_T
 from hybridnav.datasets.groundtruth import StateTrajectory
 from hybridnav.datasets.simulate.gnss_fixes import read_gnss
 from hybridnav.pipeline.errors import ConfigError, FusionError
-from hybridnav.pipeline.stage import Stage, StageContext
+from hybridnav.pipeline.stage import Stage, StageContext, degraded_note
 from hybridnav.stages.fuse.config import FuseConfig
 from hybridnav.stages.fuse.diagnostics import scan_time_offset
 from hybridnav.stages.fuse.dynamic_init import EarlyScans
 from hybridnav.stages.fuse.estimator import fuse
 from hybridnav.stages.fuse.evaluate import evaluate, scan_match_residuals
 from hybridnav.stages.fuse.frontend import SensorFrontend, SensorRig
+from hybridnav.stages.fuse.imu import ImuTimeline, preintegration_params
 from hybridnav.stages.fuse.interface import FusionInputs, FusionResult, TrajectorySinks
 from hybridnav.stages.fuse.metrics import gnss_metrics
 from hybridnav.stages.fuse.outputs import TumWriter, write_covariances, write_json, write_tum
+from hybridnav.stages.fuse.start_metrics import initial_state_metrics
+from hybridnav.stages.fuse.trust import TrustVerdict, assess
 
 GT_CHUNK = 20_000
 """Truth rows converted and written at a time."""
@@ -184,6 +187,7 @@ def _metrics(
     result: FusionResult,
     frontend: SensorFrontend,
     truth: StateTrajectory | None,
+    verdict: TrustVerdict,
 ) -> dict:
     counts = result.counts
     used = [k for k, n in counts["added"].items() if n > 0]
@@ -204,7 +208,8 @@ def _metrics(
         ),
         "solver": {"method": config.solver.method, "factorization": result.factorization},
         "solver_comparison": result.solver_comparison,
-        "initial_state": {"static": result.init.static, "notes": result.init.notes},
+        "initial_state": initial_state_metrics(result.init, truth),
+        "trust": verdict.as_dict(),
         "notes": list(result.notes),
     }
     if frontend.rig.T_B_L is not None:
@@ -216,7 +221,12 @@ def _metrics(
             frontend.rig.T_B_L,
         )
         m["scan_time_offset_estimate_s"] = offset
-        if offset is not None and abs(offset) > OFFSET_WARNING_S:
+        if offset is not None and abs(offset) > OFFSET_WARNING_S and verdict.status != "ok":
+            m["notes"].append(
+                "no laser clock diagnostic: the trajectory it would be measured against is "
+                "not trusted"
+            )
+        elif offset is not None and abs(offset) > OFFSET_WARNING_S:
             m["notes"].append(
                 f"scan timestamps look {offset * 1e3:+.0f} ms off the IMU clock (the scan "
                 "matches fit the trajectory best when shifted so): hybrid ranges suspect"
@@ -243,6 +253,19 @@ def _metrics(
     return m
 
 
+def _trust(
+    inputs: FusionInputs, config: FuseConfig, result: FusionResult, frontend: SensorFrontend
+) -> TrustVerdict:
+    """The checks of ``trust.py``; a diverged solution is a ``FusionError`` (exit code 4):
+    nothing of it is usable, so nothing is installed."""
+    timeline = ImuTimeline(inputs.imu)
+    params = preintegration_params(inputs.imu_config, inputs.gravity, config.imu)
+    verdict = assess(result, timeline, params, frontend.matches, frontend.rig.T_B_L, config.trust)
+    if verdict.status == "failed":
+        raise FusionError("; ".join(verdict.reasons))
+    return verdict
+
+
 def run(ctx: StageContext) -> None:
     """Fuse the dataset; write trajectories, covariances and ``fuse_metrics.json``."""
     config = ctx.config
@@ -258,6 +281,7 @@ def run(ctx: StageContext) -> None:
     ):
         sinks = TrajectorySinks(dense.write, imu_only.write)
         result = fuse(inputs, config, frontend, ctx.progress, sinks)
+    verdict = _trust(inputs, config, result, frontend)
     write_tum(out / "trajectory_fused.tum", result.keyframe_t_ns, result.poses)
     covs = result.covariances
     if covs is None:
@@ -270,9 +294,10 @@ def run(ctx: StageContext) -> None:
             for i in range(0, len(truth), GT_CHUNK * step):
                 rows = slice(i, i + GT_CHUNK * step, step)
                 gt.write(truth.t_ns[rows], truth.poses(rows))
-    metrics = _metrics(ds, config, inputs, result, frontend, truth)
+    metrics = _metrics(ds, config, inputs, result, frontend, truth, verdict)
     write_json(out / "fuse_metrics.json", metrics)
     ctx.notes.extend(metrics["notes"])
+    ctx.notes.extend(degraded_note(f"fuse: {reason}") for reason in verdict.reasons)
     skipped = {k: n for k, n in result.counts["skipped"].items() if n}
     if skipped:
         ctx.notes.append(f"factors skipped: {skipped}")
