@@ -107,8 +107,14 @@ def summary_table(results: Sequence[JobResult]) -> Table:
     for r in results:
         same = r.name is None or r.name == Path(r.dataset).name
         label = r.dataset if same else f"{r.name} ({r.dataset})"
-        status = "[green]ok[/green]" if r.ok else "[bold red]FAILED[/bold red]"
-        if r.ok:
+        status = {
+            "ok": "[green]ok[/green]",
+            "degraded": "[bold yellow]degraded[/bold yellow]",
+            "failed": "[bold red]FAILED[/bold red]",
+        }[r.status]
+        if r.degraded:
+            message = "; ".join(r.degraded)
+        elif r.ok:
             message = f"not applicable: {', '.join(r.not_applicable)}" if r.not_applicable else ""
         else:
             message = r.error or ""

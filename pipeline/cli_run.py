@@ -117,8 +117,21 @@ def run(
         scheduler=scheduler,
         workers=workers,
     )
+    code = exit_code(results)
+    if code:
+        raise typer.Exit(code)
+
+
+DEGRADED_EXIT_CODE = 6
+"""``run``'s exit code when every job completed but a result is ``degraded`` (decision 21):
+a result the tool cannot trust is never a plain success (SPEC section 5)."""
+
+
+def exit_code(results: Sequence[JobResult]) -> int:
+    """1 when a job failed, else ``DEGRADED_EXIT_CODE`` when a result is degraded, else 0."""
     if not all(r.ok for r in results):
-        raise typer.Exit(1)
+        return 1
+    return DEGRADED_EXIT_CODE if any(r.status == "degraded" for r in results) else 0
 
 
 def register(app: typer.Typer) -> None:

@@ -28,7 +28,7 @@ from hybridnav.pipeline.errors import DatasetError, HybridnavError, StageError
 from hybridnav.pipeline.plan import Plan, make_plan, stages_to_load
 from hybridnav.pipeline.progress import JobReporter, Send, discard
 from hybridnav.pipeline.registry import STAGES, load_object, load_stages
-from hybridnav.pipeline.stage import Stage, StageContext
+from hybridnav.pipeline.stage import Stage, StageContext, degraded_reasons
 from hybridnav.pipeline.workspace import (
     CONFIG_YAML,
     Manifest,
@@ -108,6 +108,14 @@ class JobResult:
     error: str | None = None
     traceback: str | None = None
     out_dir: str | None = None
+    degraded: tuple[str, ...] = ()
+    """Why a completed job's result cannot be trusted (stage notes made by
+    ``stage.degraded_note``, of run and cached stages alike); empty: ok."""
+
+    @property
+    def status(self) -> str:
+        """``ok``, ``degraded`` (completed, but a stage does not trust its result) or ``failed``."""
+        return "failed" if not self.ok else ("degraded" if self.degraded else "ok")
 
     def count(self, status: StageStatus) -> int:
         """How many stages ended with ``status``."""
@@ -270,4 +278,7 @@ def run_job(spec: JobSpec, send: Send = discard) -> JobResult:
         error=error,
         traceback=trace,
         out_dir=str(out_dir) if out_dir is not None else None,
+        degraded=tuple(
+            r for o in (job.outcomes if job is not None else []) for r in degraded_reasons(o.notes)
+        ),
     )

@@ -22,8 +22,9 @@ from hybridnav.reports.document import (
     key_value_table,
 )
 from hybridnav.reports.figures import FigureWriter
+from hybridnav.reports.fusion_status import fusion_status_section
 
-FUSION_NOT_SHOWN = ("evaluation", "notes", "initial_state")
+FUSION_NOT_SHOWN = ("evaluation", "notes", "initial_state", "trust")
 """fuse_metrics.json keys left out of the report's table (shown elsewhere, or long text)."""
 
 
@@ -270,6 +271,7 @@ def build_sections(c: Collected, root: Path, config: ReportConfig) -> tuple[Sect
     """Every section that has content, in report order."""
     fw = FigureWriter(root, config.figure_dpi)
     found = (
+        fusion_status_section(c),
         health_section(c, fw),
         calibration_section(c, fw, config),
         trajectory_section(c, fw),
