@@ -113,7 +113,7 @@ class InitSettings(_Section):
     """A standstill the IMU reports is refused when consecutive laser scans in its window
     show more than this speed (a steady drive or gentle braking reads like rest to the IMU's
     test, not to a laser; 1 cm ranges give ICP about 2 mm per 25 ms scan pair)."""
-    dynamic_window_s: float = Field(2.0, gt=0.0)
+    dynamic_window_s: float = Field(3.0, gt=0.0)
     """Seconds of laser scans and IMU data in the initialisation in motion."""
     dynamic_min_match_share: float = Field(0.8, gt=0.0, le=1.0)
     """The initialisation in motion needs this share of its consecutive scan matches."""

@@ -35,7 +35,13 @@ from gtsam.symbol_shorthand import B, V, X
 from hybridnav.datasets.records import LaserScan
 from hybridnav.stages.fuse.config import InitSettings, ScanMatchSettings
 from hybridnav.stages.fuse.imu import ImuTimeline
-from hybridnav.stages.fuse.scanmatch import ScanMatch, between_factor, match_scans, planar_scan
+from hybridnav.stages.fuse.scanmatch import (
+    PlanarScan,
+    ScanMatch,
+    between_factor,
+    match_scans,
+    planar_scan,
+)
 from scipy.linalg import solve_triangular
 
 
@@ -99,6 +105,9 @@ NODE_SPACING_S = 0.045
 """Scans used by the solve are at least this far apart (every second one at 40 Hz): half
 the ICP runs and an eighth of the dense QR, the metric motion still seen every 50 ms."""
 
+LONG_BASELINE = 10
+"""Scans apart (0.5 s at the node spacing) of the direct matches beside the consecutive ones."""
+
 LASER_REST_SAMPLES = 5
 """Pairs of consecutive scans checked across a window by ``laser_moved``."""
 
@@ -132,10 +141,9 @@ def _node_time(scan: LaserScan) -> int:
     return int(times[0] + (times[-1] - times[0]) // 2)
 
 
-def _matches(scans: list[LaserScan], settings: ScanMatchSettings) -> list[ScanMatch | None]:
+def _consecutive(planar: list[PlanarScan], settings: ScanMatchSettings) -> list[ScanMatch | None]:
     """ICP of each scan onto the one before (None where refused), each started from the
     last accepted motion (the first from rest)."""
-    planar = [planar_scan(s.points_L()) for s in scans]
     guess, out = np.eye(4), []
     for prev, cur in pairwise(planar):
         match = match_scans(prev, cur, guess, settings)
@@ -144,6 +152,26 @@ def _matches(scans: list[LaserScan], settings: ScanMatchSettings) -> list[ScanMa
             continue
         guess = match.T_t_s
         out.append(match)
+    return out
+
+
+def _long_baselines(
+    planar: list[PlanarScan], chain: list[ScanMatch | None], settings: ScanMatchSettings
+) -> dict[tuple[int, int], ScanMatch]:
+    """Matches of scan i onto scan i − ``LONG_BASELINE`` (from the chain between them, where
+    it is unbroken): a chain's errors add up, a direct match's do not, and the acceleration
+    the tilt is read from is a second difference of these positions."""
+    out = {}
+    for j in range(LONG_BASELINE, len(planar)):
+        links = chain[j - LONG_BASELINE : j]
+        if any(m is None for m in links):
+            continue
+        guess = np.eye(4)
+        for m in links:
+            guess = guess @ m.T_t_s
+        match = match_scans(planar[j - LONG_BASELINE], planar[j], guess, settings, False)
+        if not isinstance(match, str):
+            out[(j - LONG_BASELINE, j)] = match
     return out
 
 
@@ -167,8 +195,10 @@ def dynamic_initialisation(
             scans.append(scan)
     if len(scans) < 3:
         return f"{len(scans)} laser scans in the first {settings.dynamic_window_s:g} s"
-    matches = _matches(scans, scan_settings)
+    planar = [planar_scan(s.points_L()) for s in scans]
+    matches = _consecutive(planar, scan_settings)
     accepted = sum(m is not None for m in matches)
+    long = _long_baselines(planar, matches, scan_settings)
     if accepted < 2:
         return f"{accepted} of {len(matches)} scan matches accepted"
     times = [t0_ns] + [_node_time(s) for s in scans]
@@ -211,6 +241,8 @@ def dynamic_initialisation(
     for i, m in enumerate(matches):
         if m is not None:
             laser.add(between_factor(m, X(i + 1), X(i + 2), T_B_L, T_B_L, scan_settings.huber_k))
+    for (a, b), m in long.items():
+        laser.add(between_factor(m, X(a + 1), X(b + 1), T_B_L, T_B_L, scan_settings.huber_k))
     graph.push_back(laser)
     try:
         lm = gtsam.LevenbergMarquardtParams()

@@ -145,7 +145,8 @@ def _choose_start(
     def moved(t_a: int, t_b: int) -> bool:
         if early is None or scan_settings is None:
             return False
-        return bool(laser_moved(early, t_a, t_b, scan_settings, s.static_laser_speed_m_s))
+        seen = laser_moved(early, t_a, t_b, scan_settings, s.static_laser_speed_m_s)
+        return seen is None or seen  # a laser without scans there cannot confirm rest
 
     if static and moved(t0_ns, t0_ns + round(s.window_s * 1e9)):
         static = False

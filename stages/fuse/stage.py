@@ -152,7 +152,9 @@ def _early_scans(
     reads them before the front end starts)."""
     if rig.laser_name is None or rig.T_B_L is None:
         return None
-    horizon = t_start_ns + round((config.init.dynamic_window_s + READ_MARGIN_S) * 1e9)
+    init = config.init
+    span = max(init.dynamic_window_s, init.static_search_s + init.window_s)
+    horizon = t_start_ns + round((span + READ_MARGIN_S) * 1e9)
     scans = []
     for scan in ds.scans(rig.laser_name):
         if scan.t_ns > horizon:
