@@ -35,8 +35,14 @@ def fusion_status_section(c: Collected) -> Section | None:
     init = fusion.get("initial_state") or {}
     if init.get("start"):
         q, truth = init.get("quality") or {}, init.get("truth") or {}
+        solved = init.get("solved") or {}
         rows = tuple(
-            (name, fmt(q.get(key), 4), fmt(truth.get(key), 4) if truth else "")
+            (
+                name,
+                fmt(q.get(key), 4),
+                fmt(solved.get(key), 4),
+                fmt(truth.get(key), 4) if truth else "",
+            )
             for name, key in (
                 ("roll (°)", "roll_deg"),
                 ("pitch (°)", "pitch_deg"),
@@ -44,5 +50,5 @@ def fusion_status_section(c: Collected) -> Section | None:
             )
         )
         blocks.append(Paragraph(f"Start: {START_WORDS.get(init['start'], init['start'])}."))
-        blocks.append(Table(("initial state", "estimated", "truth"), rows))
+        blocks.append(Table(("initial state", "initialisation", "after the solve", "truth"), rows))
     return Section("fusion_status", "Fusion status", tuple(blocks)) if blocks else None

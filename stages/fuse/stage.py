@@ -210,7 +210,9 @@ def _metrics(
         ),
         "solver": {"method": config.solver.method, "factorization": result.factorization},
         "solver_comparison": result.solver_comparison,
-        "initial_state": initial_state_metrics(result.init, truth),
+        "initial_state": initial_state_metrics(
+            result.init, result.poses[0], result.velocities[0], truth
+        ),
         "trust": verdict.as_dict(),
         "notes": list(result.notes),
     }

@@ -49,6 +49,12 @@ def is_static(gyro: np.ndarray, accel: np.ndarray, gravity: float, s: InitSettin
     )
 
 
+SETTLE_STEPS = 4
+"""After the first standstill window, this many half-window steps more are tried and the
+steadiest kept: the first one to pass the test often holds the end of the braking (a
+deceleration of 0.04 m/s² there is 0.24° of pitch)."""
+
+
 def find_static_window(
     timeline: ImuTimeline,
     t0_ns: int,
@@ -56,17 +62,26 @@ def find_static_window(
     s: InitSettings,
     moved: Callable[[int, int], bool] = lambda a, b: False,
 ) -> StaticWindow | None:
-    """The first ``window_s`` window starting within ``static_search_s`` of ``t0`` (on a
-    grid of half windows) that passes the standstill test and in which ``moved`` (the
-    laser's check) sees no motion, or None."""
+    """The steadiest ``window_s`` window (least accelerometer-norm spread) of the first run
+    of windows starting within ``static_search_s`` of ``t0`` (on a grid of half windows)
+    that pass the standstill test and in which ``moved`` (the laser's check) sees no
+    motion, or None."""
     window = round(s.window_s * 1e9)
     step = max(window // 2, 1)
     last = min(t0_ns + round(s.static_search_s * 1e9), timeline.end_ns - window)
+    best: tuple[float, StaticWindow] | None = None
     for t in range(t0_ns, last + 1, step):
         gyro, accel = timeline.static_window(t, t + window)
-        if is_static(gyro, accel, gravity, s) and not moved(t, t + window):
-            return StaticWindow(t, gyro.mean(axis=0), accel.mean(axis=0))
-    return None
+        if not (is_static(gyro, accel, gravity, s) and not moved(t, t + window)):
+            if best is not None:
+                break
+            continue
+        steadiness = float(np.std(np.linalg.norm(accel, axis=1)))
+        if best is None or steadiness < best[0]:
+            best = (steadiness, StaticWindow(t, gyro.mean(axis=0), accel.mean(axis=0)))
+        if (t - best[1].t_ns) >= SETTLE_STEPS * step:
+            break
+    return None if best is None else best[1]
 
 
 def tilt_from_force(f: np.ndarray) -> tuple[float, float]:
