@@ -108,6 +108,10 @@ the ICP runs and an eighth of the dense QR, the metric motion still seen every 5
 LONG_BASELINE = 10
 """Scans apart (0.5 s at the node spacing) of the direct matches beside the consecutive ones."""
 
+LASER_REST_GAP = 4
+"""Scans apart (100 ms at 40 Hz) of the pairs ``laser_moved`` matches: ICP's few millimetres
+of noise stay below 0.1 m/s, a drive's tens of centimetres inside the correspondence gate."""
+
 LASER_REST_SAMPLES = 5
 """Pairs of consecutive scans checked across a window by ``laser_moved``."""
 
@@ -116,21 +120,23 @@ def laser_moved(
     early: EarlyScans, t_a_ns: int, t_b_ns: int, settings: ScanMatchSettings, speed_m_s: float
 ) -> bool | None:
     """Whether the laser moved faster than ``speed_m_s`` anywhere in ``[t_a, t_b]``: ICP from
-    rest between consecutive scans at ``LASER_REST_SAMPLES`` places (a refused match counts
-    as moved); None without scans there.  An IMU cannot tell a steady straight drive from
-    standstill; the laser can.  Consecutive scans only: scans a second apart in a street
-    match at a wrong place as readily as at the right one."""
+    rest between scans ``LASER_REST_GAP`` apart at ``LASER_REST_SAMPLES`` places (a refused
+    match counts as moved); None without scans there.  An IMU cannot tell a steady straight
+    drive from standstill; the laser can.  Scans close in time only: scans a second apart
+    in a street match at a wrong place as readily as at the right one."""
     times = np.array([s.t_ns for s in early.scans], dtype=np.int64)
     inside = np.flatnonzero((times >= t_a_ns) & (times <= t_b_ns))
-    if inside.size < 2:
+    if inside.size <= LASER_REST_GAP:
         return None
-    picks = np.unique(np.linspace(inside[0], inside[-1] - 1, LASER_REST_SAMPLES).astype(int))
+    last = inside[-1] - LASER_REST_GAP
+    picks = np.unique(np.linspace(inside[0], last, LASER_REST_SAMPLES).astype(int))
     for i in picks:
-        target, source = (planar_scan(early.scans[j].points_L()) for j in (i, i + 1))
+        j = i + LASER_REST_GAP
+        target, source = (planar_scan(early.scans[k].points_L()) for k in (i, j))
         match = match_scans(target, source, np.eye(4), settings)
         if isinstance(match, str):
             return True
-        dt = (times[i + 1] - times[i]) * 1e-9
+        dt = (times[j] - times[i]) * 1e-9
         if float(np.linalg.norm(match.T_t_s[:3, 3])) > speed_m_s * dt:
             return True
     return False

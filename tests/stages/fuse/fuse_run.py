@@ -25,11 +25,17 @@ hybrid ranges and the unaligned error reaches 1.1 cm)."""
 
 
 def run_fuse(
-    dataset: Path, out: Path, config: dict[str, Any] | None = None, calibration: bool = True
+    dataset: Path,
+    out: Path,
+    config: dict[str, Any] | None = None,
+    calibration: bool = True,
+    calibration_file: Path | None = None,
 ) -> tuple[dict, StageContext]:
-    """Fuse ``dataset`` into ``out`` (with its true T_CL unless told not to)."""
+    """Fuse ``dataset`` into ``out`` (with its true T_CL unless told not to, or with
+    ``calibration_file``)."""
     out.mkdir(parents=True, exist_ok=True)
     calib = dataset / "groundtruth" / "calibration.yaml" if calibration else None
+    calib = calibration_file or calib
     ctx = StageContext(
         dataset=open_native(dataset),
         out_dir=out,
