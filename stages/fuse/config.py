@@ -398,10 +398,12 @@ class TrustSettings(_Section):
     """Checks of the solved trajectory without ground truth (``trust.py``, decision 21): a
     solution failing one is reported ``degraded`` with the reason, never as a plain ok."""
 
-    max_scan_refused_share: float = Field(0.5, gt=0.0, le=1.0)
-    """More scan matches refused than this share: the laser contradicts the estimate."""
-    max_hybrid_refused_share: float = Field(0.5, gt=0.0, le=1.0)
-    """More hybrid ranges refused against their landmark than this share."""
+    max_scan_refused_share: float = Field(0.25, gt=0.0, le=1.0)
+    """More scan matches refused than this share: the laser contradicts the estimate
+    (healthy urban sessions refuse 1–2 %; T_CL off by 10°: 43 %; IMU axes swapped: 96 %)."""
+    max_hybrid_refused_share: float = Field(0.25, gt=0.0, le=1.0)
+    """More hybrid ranges refused against their landmark than this share (healthy: 0 %;
+    T_CL off by 10°: 32 %)."""
     laser_residual_share: float = Field(0.05, gt=0.0)
     """Accepted matches may differ from the solved relative pose by this share of the step
     (median over the matches) ..."""
