@@ -121,6 +121,11 @@ def main() -> int:
     parser.add_argument("--seeds", default="101")
     parser.add_argument("--offset", type=float, default=83.4)
     parser.add_argument("--sessions", type=Path, default=Path("/tmp/hybridnav_bench_fuse_starts"))
+    parser.add_argument(
+        "--merge",
+        action="store_true",
+        help="keep the result file's other sessions (one scene at a time)",
+    )
     args = parser.parse_args()
     args.sessions.mkdir(parents=True, exist_ok=True)
     figures: dict = {}
@@ -136,6 +141,8 @@ def main() -> int:
                 f = _figures(_fuse(ds, args.sessions / "out" / ds.name))
                 figures[label] = f
                 _row(label, f)
+    if args.merge and RESULT.is_file():
+        figures = {**json.loads(RESULT.read_text())["figures"]["sessions"], **figures}
     done = [f for f in figures.values() if f["status"] != "failed"]
     worst = {
         "failed": len(figures) - len(done),
@@ -157,7 +164,7 @@ def main() -> int:
         "init_speed_error_m_s": max((f["init_error"]["speed_m_s"] for f in done), default=None),
     }
     print("worst case:", json.dumps(worst))
-    options = {k: str(v) for k, v in vars(args).items() if k != "sessions"}
+    options = {k: str(v) for k, v in vars(args).items() if k not in ("sessions", "merge")}
     RESULT.parent.mkdir(parents=True, exist_ok=True)
     RESULT.write_text(
         json.dumps(
