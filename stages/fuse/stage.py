@@ -225,10 +225,10 @@ def _metrics(
             frontend.rig.T_B_L,
         )
         m["scan_time_offset_estimate_s"] = offset
-        if offset is not None and abs(offset) > OFFSET_WARNING_S and verdict.status != "ok":
+        if offset is not None and abs(offset) > OFFSET_WARNING_S and not verdict.trajectory_trusted:
             m["notes"].append(
-                "no laser clock diagnostic: the trajectory it would be measured against is "
-                "not trusted"
+                "no laser clock diagnostic: the trajectory it would be measured against "
+                "disagrees with the IMU"
             )
         elif offset is not None and abs(offset) > OFFSET_WARNING_S:
             m["notes"].append(

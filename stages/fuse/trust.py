@@ -21,9 +21,11 @@ end already have (decision 21, ``docs/fusion-initialisation.md``):
 * **divergence**: non-finite states or a speed no vehicle reaches: nothing
   usable (``FusionError``, exit code 4).
 
-The verdict is ``ok`` or ``degraded`` with one reason per failed check; the
-time-offset diagnostic of ``diagnostics.py`` is only offered when it is ``ok``
-(a diverged estimator makes every sensor look late).
+The verdict is ``ok`` or ``degraded`` with one reason per failed check.  The
+time-offset diagnostic of ``diagnostics.py`` is only offered when the trajectory
+agrees with the IMU (``trajectory_trusted``): a diverged estimator makes every
+sensor look late, while a late laser alone leaves the IMU-consistent trajectory
+intact and is then the laser's fault, rightly named.
 """
 
 from __future__ import annotations
@@ -49,9 +51,17 @@ class TrustVerdict:
     reasons: list[str] = field(default_factory=list)
     signals: dict = field(default_factory=dict)
     """Every figure a check computed, for ``fuse_metrics.json``."""
+    trajectory_trusted: bool = True
+    """The trajectory agrees with the IMU (the only sensor no check here can blame): then a
+    laser's disagreement may be the laser's fault, and the clock diagnostic is offered."""
 
     def as_dict(self) -> dict:
-        return {"status": self.status, "reasons": list(self.reasons), "signals": self.signals}
+        return {
+            "status": self.status,
+            "reasons": list(self.reasons),
+            "trajectory_trusted": self.trajectory_trusted,
+            "signals": self.signals,
+        }
 
 
 def _share(counts: dict, kind: str, ignore: tuple[str, ...] = ()) -> tuple[float, int]:
@@ -126,7 +136,7 @@ def assess(
     signals["max_speed_m_s"] = float(speeds.max()) if finite else None
     if not finite or speeds.max() > settings.max_speed_m_s:
         what = "non-finite states" if not finite else f"a speed of {speeds.max():.0f} m/s"
-        return TrustVerdict("failed", [f"the solution diverged ({what})"], signals)
+        return TrustVerdict("failed", [f"the solution diverged ({what})"], signals, False)
     refused, attempts = _share(result.counts, "scan_matching", ("no scan", "has no scan"))
     signals["scan_matching_refused_share"] = round(refused, 4)
     signals["scan_matching_attempts"] = attempts
@@ -155,16 +165,18 @@ def assess(
                     f"{step:.2f} m step (a wrong T_CL or laser placement?)"
                 )
     chi = imu_window_chi2(result, timeline, params, settings.window_s)
+    imu_agrees = True
     if chi.size:
         bound = float(chi2.ppf(0.99, 9))
         median = float(np.median(chi))
         signals["imu_window_chi2_median"] = round(median, 3)
         signals["imu_window_share_over_99"] = round(float(np.mean(chi > bound)), 4)
         signals["imu_windows"] = int(chi.size)
-        if median > settings.imu_chi2_factor * bound:
+        imu_agrees = median <= settings.imu_chi2_factor * bound
+        if not imu_agrees:
             reasons.append(
                 f"the solution departs from the IMU's prediction over {settings.window_s:g} s "
                 f"windows (median χ² {median:.0f}, 99 % bound {bound:.1f}): fused motion the "
                 "IMU says is impossible"
             )
-    return TrustVerdict("degraded" if reasons else "ok", reasons, signals)
+    return TrustVerdict("degraded" if reasons else "ok", reasons, signals, imu_agrees)
