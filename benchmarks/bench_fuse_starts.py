@@ -127,6 +127,7 @@ def main() -> int:
         help="keep the result file's other sessions (one scene at a time)",
     )
     args = parser.parse_args()
+    commit = _commit()  # the code that runs, not whatever is committed while it does
     args.sessions.mkdir(parents=True, exist_ok=True)
     figures: dict = {}
     print(
@@ -169,7 +170,7 @@ def main() -> int:
     RESULT.write_text(
         json.dumps(
             {
-                "commit": _commit(),
+                "commit": commit,
                 "date": datetime.now(UTC).isoformat(timespec="seconds"),
                 "machine": f"{platform.node()} {platform.machine()} {os.cpu_count()} cpus "
                 f"load {os.getloadavg()[0]:.1f}",
