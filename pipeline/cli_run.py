@@ -172,7 +172,8 @@ def batch_exit_code(results: Sequence[JobResult], own_codes: bool = False) -> in
     selected stages are for another kind of session), with a line on stderr
     saying so; 1 when a dataset failed, or with ``own_codes`` (a one-dataset
     command such as ``calibrate``) the failed jobs' own code when they agree
-    (3 for an untrustworthy calibration, 2 for bad input).
+    (3 for an untrustworthy calibration, 2 for bad input); ``DEGRADED_EXIT_CODE``
+    when every job completed but a result is degraded.
     """
     from hybridnav.datasets.limits import printable
 
@@ -188,7 +189,14 @@ def batch_exit_code(results: Sequence[JobResult], own_codes: bool = False) -> in
             markup=False,
         )
         return 2
+    if any(r.status == "degraded" for r in results):
+        return DEGRADED_EXIT_CODE
     return 0
+
+
+DEGRADED_EXIT_CODE = 6
+"""``run``'s exit code when every job completed but a result is ``degraded``
+(docs/decisions/21-*): a result the tool cannot trust is never a plain success (SPEC §5)."""
 
 
 def register(app: typer.Typer) -> None:

@@ -43,7 +43,7 @@ from hybridnav.pipeline.workspace import (
     read_manifest,
     write_manifest,
 )
-from hybridnav.stages.contract import Stage, StageContext, StageRecord
+from hybridnav.stages.contract import Stage, StageContext, StageRecord, degraded_reasons
 
 DEFAULT_OPENER = "hybridnav.stages.ingest:open_for_run"
 """``"module:function"`` with signature ``(path: Path, config: RunConfig) -> Dataset``."""
@@ -119,6 +119,14 @@ class JobResult:
     traceback: str | None = None
     out_dir: str | None = None
     exit_code: int = 0
+    degraded: tuple[str, ...] = ()
+    """Why a completed job's result cannot be trusted (stage notes made by
+    ``stage.degraded_note``, of run and cached stages alike); empty: ok."""
+
+    @property
+    def status(self) -> str:
+        """``ok``, ``degraded`` (completed, but a stage does not trust its result) or ``failed``."""
+        return "failed" if not self.ok else ("degraded" if self.degraded else "ok")
 
     def count(self, status: StageStatus) -> int:
         """How many stages ended with ``status``."""
@@ -319,4 +327,7 @@ def run_job(spec: JobSpec, send: Send = discard) -> JobResult:
         traceback=trace,
         out_dir=str(out_dir) if out_dir is not None else None,
         exit_code=code,
+        degraded=tuple(
+            r for o in (job.outcomes if job is not None else []) for r in degraded_reasons(o.notes)
+        ),
     )

@@ -62,13 +62,14 @@ class ImuSettings(_Section):
 
 
 class InitSettings(_Section):
-    """Initial state: gravity alignment from the first seconds of IMU data.
+    """Initial state of the first keyframe, from whatever the first seconds give.
 
-    Roll and pitch come from the mean specific force of the first ``window_s``;
-    yaw is zero (the world frame is defined by the initial heading) unless GNSS
-    gives the direction of travel.  The window is tested for standstill: when
-    static, the mean gyro is the initial gyro bias and the velocity is zero;
-    otherwise velocity is unknown (loose prior) and a note says so.
+    In order (``initialise.py``, decision 21): a standstill of ``window_s`` starting
+    within ``static_search_s`` (roll, pitch and gyro bias there, carried back to the first
+    keyframe by the IMU); else the joint laser + IMU solve over ``dynamic_window_s``
+    (velocity, roll, pitch, bias) when its quality passes; else the mean specific force
+    with loose priors.  Yaw is zero (the world frame is defined by the initial heading)
+    unless GNSS gives the direction of travel.
     """
 
     window_s: float = Field(1.0, gt=0.0)
@@ -106,6 +107,28 @@ class InitSettings(_Section):
     """Prior sigma of the zero initial velocity when the window is static (m/s)."""
     velocity_sigma_moving: float = Field(10.0, gt=0.0)
     """Prior sigma of the initial velocity when the window is not static (m/s)."""
+    static_search_s: float = Field(10.0, ge=0.0)
+    """A standstill starting up to this long after the first keyframe is used (0: only one at
+    the start); further away, the IMU's drift over the carry-back outweighs it (decision 21)."""
+    static_laser_speed_m_s: float = Field(0.1, gt=0.0)
+    """A standstill the IMU reports is refused when consecutive laser scans in its window
+    show more than this speed (a steady drive or gentle braking reads like rest to the IMU's
+    test, not to a laser; 1 cm ranges give ICP about 2 mm per 25 ms scan pair)."""
+    dynamic_window_s: float = Field(3.0, gt=0.0)
+    """Seconds of laser scans and IMU data in the initialisation in motion."""
+    dynamic_min_match_share: float = Field(0.8, gt=0.0, le=1.0)
+    """The initialisation in motion needs this share of its consecutive scan matches."""
+    dynamic_max_tilt_sigma_rad: float = Field(0.035, gt=0.0)
+    """... and roll/pitch determined to this σ (an accelerometer bias of ``accel_bias_sigma``
+    alone allows ``accel_bias_sigma / g``: 0.01 rad by default)."""
+    dynamic_max_speed_sigma: float = Field(0.2, gt=0.0)
+    """... and the initial velocity determined to this σ (m/s)."""
+    dynamic_max_chi2_per_dof: float = Field(20.0, gt=0.0)
+    """... and IMU and laser residuals at most this many times their noise (squared, per
+    dimension): more means they disagree (a wrong extrinsic, swapped axes)."""
+    dynamic_prior_inflation: float = Field(3.0, ge=1.0)
+    """The graph's prior on the solved state is its marginal σ times this (the short window's
+    residual correlations make the marginal optimistic)."""
     velocity_sigma_gnss: float = Field(1.0, gt=0.0)
     """Prior sigma of the initial velocity taken from GNSS fixes (m/s)."""
     accel_bias_sigma: float = Field(0.1, gt=0.0)
@@ -357,6 +380,30 @@ class SolverSettings(_Section):
     """Compute the marginal covariance of every keyframe pose."""
 
 
+class TrustSettings(_Section):
+    """Checks of the solved trajectory without ground truth (``trust.py``, decision 21): a
+    solution failing one is reported ``degraded`` with the reason, never as a plain ok."""
+
+    max_scan_refused_share: float = Field(0.25, gt=0.0, le=1.0)
+    """More scan matches refused than this share: the laser contradicts the estimate
+    (healthy urban sessions refuse 1–2 %; T_CL off by 10°: 43 %; IMU axes swapped: 96 %)."""
+    max_hybrid_refused_share: float = Field(0.25, gt=0.0, le=1.0)
+    """More hybrid ranges refused against their landmark than this share (healthy: 0 %;
+    T_CL off by 10°: 32 %)."""
+    laser_residual_share: float = Field(0.05, gt=0.0)
+    """Accepted matches may differ from the solved relative pose by this share of the step
+    (median over the matches) ..."""
+    laser_residual_floor_m: float = Field(0.02, gt=0.0)
+    """... or by this much, whichever is larger."""
+    window_s: float = Field(5.0, gt=0.0)
+    """Windows over which the solution is compared with the IMU's own prediction."""
+    imu_chi2_factor: float = Field(10.0, gt=0.0)
+    """The windows' median χ² (9 dof) may reach this many times its 99 % bound: the
+    declared IMU noise leaves out the bias walk within a window and vibration."""
+    max_speed_m_s: float = Field(100.0, gt=0.0)
+    """A solved speed above this is divergence: nothing usable (exit code 4)."""
+
+
 class FuseConfig(_Section):
     """The fuse stage's section of the run config."""
 
@@ -382,6 +429,8 @@ class FuseConfig(_Section):
     """Facade factors from both lasers."""
     solver: SolverSettings = SolverSettings()
     """Optimisation."""
+    trust: TrustSettings = TrustSettings()
+    """Whether the solution can be trusted (no ground truth needed)."""
     max_duration_s: float | None = Field(None, gt=0.0)
     """Fuse only this many seconds from the session start (None: all of it)."""
     dense_decimation: int = Field(1, ge=1)

@@ -20,15 +20,19 @@ from hybridnav.datasets.errors import ConfigError, FusionError
 from hybridnav.datasets.geometry import invert_T
 from hybridnav.datasets.groundtruth import StateTrajectory
 from hybridnav.datasets.placement import place_laser
-from hybridnav.stages.contract import Stage, StageContext
+from hybridnav.stages.contract import Stage, StageContext, degraded_note
 from hybridnav.stages.fuse.config import FuseConfig
 from hybridnav.stages.fuse.diagnostics import scan_time_offset
+from hybridnav.stages.fuse.dynamic_init import EarlyScans
 from hybridnav.stages.fuse.estimator import fuse
 from hybridnav.stages.fuse.evaluate import evaluate_outputs, scan_match_residuals
 from hybridnav.stages.fuse.frontend import SensorFrontend, SensorRig
+from hybridnav.stages.fuse.imu import ImuTimeline, preintegration_params
 from hybridnav.stages.fuse.interface import FusionInputs, FusionResult, TrajectorySinks
 from hybridnav.stages.fuse.metrics import gnss_metrics
 from hybridnav.stages.fuse.outputs import TumWriter, write_covariances, write_json, write_tum
+from hybridnav.stages.fuse.start_metrics import initial_state_metrics
+from hybridnav.stages.fuse.trust import TrustVerdict, assess
 
 GT_CHUNK = 20_000
 """Truth rows converted and written at a time."""
@@ -142,7 +146,27 @@ def _truth(ds: Dataset, imu: ImuArrays, max_duration_s: float | None) -> StateTr
     return truth.until(int(imu.t_ns[-1]))
 
 
-def _inputs(ds: Dataset, config: FuseConfig) -> tuple[FusionInputs, StateTrajectory | None]:
+def _early_scans(
+    ds: Dataset, rig: SensorRig, t_start_ns: int, config: FuseConfig
+) -> EarlyScans | None:
+    """The front-end laser's scans over the first seconds (the initialisation in motion
+    reads them before the front end starts)."""
+    if rig.laser_name is None or rig.T_B_L is None:
+        return None
+    init = config.init
+    span = max(init.dynamic_window_s, init.static_search_s + init.window_s)
+    horizon = t_start_ns + round((span + READ_MARGIN_S) * 1e9)
+    scans = []
+    for scan in ds.scans(rig.laser_name):
+        if scan.t_ns > horizon:
+            break
+        scans.append(scan)
+    return EarlyScans(tuple(scans), np.asarray(rig.T_B_L))
+
+
+def _inputs(
+    ds: Dataset, config: FuseConfig, rig: SensorRig
+) -> tuple[FusionInputs, StateTrajectory | None]:
     imu_name = next(iter(ds.imus), None)
     if imu_name is None:
         raise FusionError(f"{ds.root}: no IMU in the dataset (the graph is built on one)")
@@ -155,7 +179,8 @@ def _inputs(ds: Dataset, config: FuseConfig) -> tuple[FusionInputs, StateTraject
     gauge = None
     if truth is not None and len(truth) > 1 and frame in ("auto", "groundtruth"):
         gauge = truth.poses_at
-    return FusionInputs(imu, ds.imus[imu_name], ds.info.gravity, gnss, gauge), truth
+    early = _early_scans(ds, rig, int(imu.t_ns[0]), config)
+    return FusionInputs(imu, ds.imus[imu_name], ds.info.gravity, gnss, gauge, early), truth
 
 
 def _metrics(
@@ -165,6 +190,8 @@ def _metrics(
     result: FusionResult,
     frontend: SensorFrontend,
     out: Path,
+    truth: StateTrajectory | None,
+    verdict: TrustVerdict,
 ) -> dict:
     """``fuse_metrics.json``: factor counts, diagnostics, and the accuracy of the files in
     ``out`` when the dataset has a truth (``evaluate.evaluate_outputs``)."""
@@ -187,7 +214,10 @@ def _metrics(
         ),
         "solver": {"method": config.solver.method, "factorization": result.factorization},
         "solver_comparison": result.solver_comparison,
-        "initial_state": {"static": result.init.static, "notes": result.init.notes},
+        "initial_state": initial_state_metrics(
+            result.init, result.poses[0], result.velocities[0], truth
+        ),
+        "trust": verdict.as_dict(),
         "notes": list(result.notes),
     }
     if frontend.rig.T_B_L is not None:
@@ -199,7 +229,12 @@ def _metrics(
             frontend.rig.T_B_L,
         )
         m["scan_time_offset_estimate_s"] = offset
-        if offset is not None and abs(offset) > OFFSET_WARNING_S:
+        if offset is not None and abs(offset) > OFFSET_WARNING_S and not verdict.trajectory_trusted:
+            m["notes"].append(
+                "no laser clock diagnostic: the trajectory it would be measured against "
+                "disagrees with the IMU"
+            )
+        elif offset is not None and abs(offset) > OFFSET_WARNING_S:
             m["notes"].append(
                 f"scan timestamps look {offset * 1e3:+.0f} ms off the IMU clock (the scan "
                 "matches fit the trajectory best when shifted so): hybrid ranges suspect"
@@ -228,13 +263,26 @@ def _metrics(
     return m
 
 
+def _trust(
+    inputs: FusionInputs, config: FuseConfig, result: FusionResult, frontend: SensorFrontend
+) -> TrustVerdict:
+    """The checks of ``trust.py``; a diverged solution is a ``FusionError`` (exit code 4):
+    nothing of it is usable, so nothing is installed."""
+    timeline = ImuTimeline(inputs.imu)
+    params = preintegration_params(inputs.imu_config, inputs.gravity, config.imu)
+    verdict = assess(result, timeline, params, frontend.matches, frontend.rig.T_B_L, config.trust)
+    if verdict.status == "failed":
+        raise FusionError("; ".join(verdict.reasons))
+    return verdict
+
+
 def run(ctx: StageContext) -> None:
     """Fuse the dataset; write trajectories, covariances and ``fuse_metrics.json``."""
     config = ctx.config
     assert isinstance(config, FuseConfig)
     ds = ctx.dataset
-    inputs, truth = _inputs(ds, config)
     rig = sensor_rig(ds, ctx.calibration, config.ground.laser)
+    inputs, truth = _inputs(ds, config, rig)
     frontend = SensorFrontend(ds, rig, config)
     out = ctx.work_dir
     with (
@@ -243,6 +291,7 @@ def run(ctx: StageContext) -> None:
     ):
         sinks = TrajectorySinks(dense.write, imu_only.write)
         result = fuse(inputs, config, frontend, ctx.progress, sinks)
+    verdict = _trust(inputs, config, result, frontend)
     write_tum(out / "trajectory_fused.tum", result.keyframe_t_ns, result.poses)
     covs = result.covariances
     if covs is None:
@@ -255,9 +304,10 @@ def run(ctx: StageContext) -> None:
             for i in range(0, len(truth), GT_CHUNK * step):
                 rows = slice(i, i + GT_CHUNK * step, step)
                 gt.write(truth.t_ns[rows], truth.poses(rows))
-    metrics = _metrics(ds, config, inputs, result, frontend, out)
+    metrics = _metrics(ds, config, inputs, result, frontend, out, truth, verdict)
     write_json(out / "fuse_metrics.json", metrics)
     ctx.notes.extend(metrics["notes"])
+    ctx.notes.extend(degraded_note(f"fuse: {reason}") for reason in verdict.reasons)
     skipped = {k: n for k, n in result.counts["skipped"].items() if n}
     if skipped:
         ctx.notes.append(f"factors skipped: {skipped}")
