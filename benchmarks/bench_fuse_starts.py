@@ -20,15 +20,11 @@ the summary line reports.  Sessions are simulated once into ``--sessions`` (defa
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
-import os
-import platform
-import subprocess
 import time
-from datetime import UTC, datetime
 from pathlib import Path
 
+from hybridnav.benchmarks import results
 from hybridnav.benchmarks.bench_fuse import _simulated
 
 RESULT = Path(__file__).resolve().parent / "results" / "bench_fuse_starts.json"
@@ -108,12 +104,6 @@ def _row(label: str, f: dict) -> None:
     )
 
 
-def _commit() -> str:
-    root = Path(__file__).resolve().parents[1]
-    done = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True)
-    return done.stdout.decode().strip() or "unknown"
-
-
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=60.0)
@@ -127,7 +117,6 @@ def main() -> int:
         help="keep the result file's other sessions (one scene at a time)",
     )
     args = parser.parse_args()
-    commit = _commit()  # the code that runs, not whatever is committed while it does
     args.sessions.mkdir(parents=True, exist_ok=True)
     figures: dict = {}
     print(
@@ -166,24 +155,7 @@ def main() -> int:
     }
     print("worst case:", json.dumps(worst))
     options = {k: str(v) for k, v in vars(args).items() if k not in ("sessions", "merge")}
-    RESULT.parent.mkdir(parents=True, exist_ok=True)
-    RESULT.write_text(
-        json.dumps(
-            {
-                "commit": commit,
-                "date": datetime.now(UTC).isoformat(timespec="seconds"),
-                "machine": f"{platform.node()} {platform.machine()} {os.cpu_count()} cpus "
-                f"load {os.getloadavg()[0]:.1f}",
-                "config_digest": hashlib.sha256(
-                    json.dumps(options, sort_keys=True).encode()
-                ).hexdigest()[:16],
-                "options": options,
-                "figures": {"sessions": figures, "worst": worst},
-            },
-            indent=1,
-        )
-        + "\n"
-    )
+    results.write_result("bench_fuse_starts", {"sessions": figures, "worst": worst}, options)
     print(f"wrote {RESULT}")
     return 0
 

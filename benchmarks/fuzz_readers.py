@@ -25,20 +25,16 @@ suite runs the same targets with a small budget (``tests/datasets/test_fuzz_read
 from __future__ import annotations
 
 import argparse
-import hashlib
-import json
-import platform
 import shutil
-import subprocess
 import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from datetime import UTC, datetime
 from pathlib import Path
 
 import cv2
 import numpy as np
+from hybridnav.benchmarks import results
 from hybridnav.datasets import layout
 from hybridnav.datasets.csvio import read_csv_blocks
 from hybridnav.datasets.errors import InputError
@@ -280,21 +276,15 @@ def _distinct(crashes: list[dict[str, str]], limit: int = 20) -> list[dict[str, 
     return list(seen.values())[:limit]
 
 
-def _commit() -> str:
-    done = subprocess.run(
-        ["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=False,
-        cwd=Path(__file__).resolve().parent,
-    )  # fmt: skip
-    return done.stdout.strip() or "unknown"
-
-
 def main(argv: list[str] | None = None) -> int:
     """Command line of the benchmark mode; exit 1 when any case crashed."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cases", type=int, default=10_000)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--slow-s", type=float, default=5.0)
-    parser.add_argument("--out", type=Path, default=RESULT)
+    parser.add_argument(
+        "--out", type=Path, default=RESULT, help="the result file (its folder is used)"
+    )
     args = parser.parse_args(argv)
     t0 = time.perf_counter()
     tally = fuzz(args.cases, args.seed, args.slow_s)
@@ -309,16 +299,7 @@ def main(argv: list[str] | None = None) -> int:
         "wall_s": round(time.perf_counter() - t0, 1),
     }
     config = {"cases": args.cases, "seed": args.seed, "slow_s": args.slow_s, "shares": SHARES}
-    result = {
-        "commit": _commit(),
-        "date": datetime.now(UTC).isoformat(timespec="seconds"),
-        "machine": f"{platform.node()} {platform.machine()} {platform.python_version()}",
-        "config_digest": hashlib.sha256(json.dumps(config, sort_keys=True).encode()).hexdigest(),
-        "config": config,
-        "figures": figures,
-    }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
+    results.write_result("fuzz_readers", figures, config, args.out.parent)
     print(f"cases tried: {total} {tally.cases}")
     print(f"refused with one InputError: {sum(tally.errors.values())}")
     print(f"crashes: {len(tally.crashes)}")
