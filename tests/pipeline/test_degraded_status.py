@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 from hybridnav.pipeline.cli_display import summary_table
-from hybridnav.pipeline.cli_run import DEGRADED_EXIT_CODE, exit_code
+from hybridnav.pipeline.cli_run import DEGRADED_EXIT_CODE
+from hybridnav.pipeline.cli_run import batch_exit_code as exit_code
 from hybridnav.stages.contract import degraded_reasons
 from rich.console import Console
 from runner_helpers import run_toy, statuses

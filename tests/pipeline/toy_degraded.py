@@ -12,7 +12,5 @@ def _doubtful(ctx: StageContext) -> None:
     ctx.notes.append(degraded_note("doubtful: the estimate diverged"))
 
 
-DOUBTFUL = Stage(
-    "doubtful", "1", ("navigation",), ("count",), ("doubt.txt",), _doubtful, CountConfig
-)
+DOUBTFUL = Stage("doubtful", ("navigation",), ("count",), ("doubt.txt",), _doubtful, CountConfig)
 REGISTRY = {"count": "toy_stages:COUNT", "doubtful": "toy_degraded:DOUBTFUL"}
