@@ -119,6 +119,19 @@ def error_over_time(evals: list[TrajectoryErrors]) -> Figure:
     return fig
 
 
+def rotation_over_time(evals: list[TrajectoryErrors]) -> Figure:
+    """Rotation error of every estimate over time, in the truth's frame (gauge-aligned)."""
+    fig, ax = _figure()
+    t0 = min(float(e.t_s[0]) for e in evals)
+    for e in evals:
+        ax.plot(e.t_s - t0, e.rotation_deg, color=COLORS[e.name], label=LABELS[e.name])
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("rotation error (deg)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return fig
+
+
 def error_envelope(c: Consistency) -> Figure:
     """Position error of the fused keyframes along the body axes with the ±3σ envelope."""
     fig, axes = _figure(7.5, 6.0, nrows=3, sharex=True)

@@ -161,6 +161,13 @@ def trajectory_section(c: Collected, fw: FigureWriter) -> Section | None:
                 "position_error", lambda: fig.error_over_time(c.evals), "Position error over time."
             )
         )
+        blocks.append(
+            fw.add(
+                "rotation_error",
+                lambda: fig.rotation_over_time(c.evals),
+                "Rotation error over time, in the truth's frame (heading gauge-aligned).",
+            )
+        )
     cons = c.consistency
     if cons is not None:
         blocks.append(

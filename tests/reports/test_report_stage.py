@@ -29,6 +29,7 @@ def test_every_section_is_in_both_renderings(handmade: Run) -> None:
         "trajectory_top",
         "error_envelope",
         "rpe",
+        "rotation_error",
         "nees",
         "map_top",
         "map_distances",
