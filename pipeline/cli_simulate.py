@@ -110,7 +110,18 @@ def calibration_command(
 @simulate_app.command("navigation")
 def navigation_command(
     out: Annotated[Path, typer.Argument(help="Dataset folder to write (replaced atomically).")],
-    scene: Annotated[str, typer.Option(help="urban (streets) or corridor (car park).")] = "urban",
+    scene: Annotated[
+        str,
+        typer.Option(
+            help="urban (streets), corridor (car park), tunnel, curved_tunnel or hallway."
+        ),
+    ] = "urban",
+    lane_features: Annotated[
+        str, typer.Option(help="Lane scenes: none, lamps or niches along the walls.")
+    ] = "none",
+    feature_spacing: Annotated[
+        float, typer.Option(help="Lane scenes: metres between lamps or niches.")
+    ] = 50.0,
     duration: Annotated[float, typer.Option(help="Simulated seconds.")] = 60.0,
     seed: Annotated[int, typer.Option(help="Seed: same seed, byte-identical dataset.")] = 0,
     imu_grade: Annotated[
@@ -148,6 +159,8 @@ def navigation_command(
 
     config = navigation_config(
         scene=scene,
+        lane_features=lane_features,
+        feature_spacing_m=feature_spacing,
         duration_s=duration,
         seed=seed,
         imu_grade=imu_grade,

@@ -31,9 +31,13 @@ from hybridnav.datasets.simulate import rig
 from hybridnav.datasets.simulate.frame_pipeline import FramePipeline
 from hybridnav.datasets.simulate.gnss_fixes import GnssModel, GnssWriter, outage_windows, visible
 from hybridnav.datasets.simulate.imu import ImuSimulator, imu_model
-from hybridnav.datasets.simulate.navigation_options import NavigationSimConfig
+from hybridnav.datasets.simulate.navigation_options import (
+    LANE_FIELDS,
+    LANE_SCENES,
+    NavigationSimConfig,
+)
 from hybridnav.datasets.simulate.route import plan_drive
-from hybridnav.datasets.simulate.scene import Scene, build_scene
+from hybridnav.datasets.simulate.scene import LaneFeatures, Scene, build_scene
 from hybridnav.datasets.simulate.sensors_render import (
     CameraModel,
     LaserModel,
@@ -81,7 +85,8 @@ def make_session(config: NavigationSimConfig) -> Session:
     """Build the scene and plan the drive of ``config`` (cheap: no rendering)."""
     seeds = np.random.SeedSequence(config.seed).spawn(len(STREAMS))
     rngs = {name: np.random.default_rng(s) for name, s in zip(STREAMS, seeds, strict=True)}
-    scene = build_scene(config.scene, rngs["scene"])
+    features = LaneFeatures(config.lane_features, config.feature_spacing_m)
+    scene = build_scene(config.scene, rngs["scene"], config.duration_s, features)
     trajectory = plan_drive(scene.roads, config.duration_s, rngs["route"])
     outages = (
         outage_windows(GnssModel(sigma_m=config.gnss_sigma_m), config.duration_s, rngs["gnss0"])
@@ -255,10 +260,12 @@ class _Streams:
 
 
 def dataset_info(session: Session, name: str) -> DatasetInfo:
-    """``dataset.yaml``: the simulation's settings (and GNSS outages) as notes."""
+    """``dataset.yaml``: the simulation's settings (and GNSS outages) as notes; the lane
+    scenes' own options only for those scenes (a grid scene's notes stay as they were)."""
+    exclude = {"name"} | (set() if session.config.scene in LANE_SCENES else set(LANE_FIELDS))
     notes: dict[str, object] = {
         "simulator": "hybridnav simulate navigation",
-        **session.config.model_dump(mode="json", exclude={"name"}),
+        **session.config.model_dump(mode="json", exclude=exclude),
     }
     if session.gnss_outages is not None:
         notes["gnss_outages_s"] = [[round(a, 3), round(b, 3)] for a, b in session.gnss_outages]

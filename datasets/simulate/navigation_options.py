@@ -15,7 +15,13 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 MAX_DURATION_S = 24 * 3600.0
 
-SCENES = ("urban", "corridor")
+SCENES = ("urban", "corridor", "tunnel", "curved_tunnel", "hallway")
+LANE_SCENES = ("tunnel", "curved_tunnel", "hallway")
+"""Scenes of one long lane where a horizontal laser sees no motion along it
+(``lane_layouts.py``)."""
+UNDERGROUND = ("corridor", *LANE_SCENES)
+LANE_FIELDS = frozenset({"lane_features", "feature_spacing_m"})
+"""Options of the lane scenes only (recorded in ``dataset.yaml`` for those scenes)."""
 
 
 class NavigationSimConfig(BaseModel):
@@ -23,8 +29,16 @@ class NavigationSimConfig(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    scene: Literal["urban", "corridor"] = "urban"
-    """``urban`` streets (GNSS possible) or the ``corridor`` underground car park (no GNSS)."""
+    scene: Literal["urban", "corridor", "tunnel", "curved_tunnel", "hallway"] = "urban"
+    """``urban`` streets (GNSS possible), the ``corridor`` underground car park, a straight
+    or gently meandering road ``tunnel`` / ``curved_tunnel`` (10 × 6 m, smooth walls), or a
+    long indoor ``hallway`` (3 m wide): in the last three a horizontal laser sees nothing
+    that moves along the lane (docs/fusion-degeneracy.md).  No GNSS but in ``urban``."""
+    lane_features: Literal["none", "lamps", "niches"] = "none"
+    """Lane scenes only: every ``feature_spacing_m``, lamps above the laser's plane (seen
+    by the camera only) or niches down to the floor (seen by the laser too)."""
+    feature_spacing_m: float = Field(50.0, ge=2.0, le=1000.0)
+    """Lane scenes only: distance between lamps or niches, metres."""
     duration_s: float = Field(60.0, gt=0.0, le=MAX_DURATION_S)
     """Simulated time, seconds."""
     seed: int = Field(0, ge=0)
@@ -60,6 +74,8 @@ class NavigationSimConfig(BaseModel):
 
 OPTION_NAMES = {
     "scene": "--scene",
+    "lane_features": "--lane-features",
+    "feature_spacing_m": "--feature-spacing",
     "duration_s": "--duration",
     "seed": "--seed",
     "imu_grade": "--imu-grade",
@@ -90,14 +106,22 @@ def navigation_config(**options: Any) -> NavigationSimConfig:
         option = OPTION_NAMES.get(field, field)
         value = err.get("input")
         if field == "scene":
-            problem = f"unknown scene {value!r} (choose {' or '.join(SCENES)})"
+            problem = f"unknown scene {value!r} (choose {', '.join(SCENES)})"
+        elif field == "lane_features":
+            problem = f"unknown lane features {value!r} (choose none, lamps or niches)"
         elif field == "imu_grade":
             problem = f"unknown IMU grade {value!r} (choose {', '.join(rig.IMU_GRADES)})"
         else:
             problem = f"{err['msg'].lower()} (got {value!r})"
         raise ConfigError(option, problem) from exc
-    if config.gnss and config.scene == "corridor":
+    if config.gnss and config.scene in UNDERGROUND:
         raise ConfigError(
-            "--gnss", "the corridor scene is underground, where no satellite fix exists"
+            "--gnss", f"the {config.scene} scene is underground, where no satellite fix exists"
         )
+    if config.scene not in LANE_SCENES:
+        for key in sorted(LANE_FIELDS):
+            if getattr(config, key) != NavigationSimConfig.model_fields[key].default:
+                raise ConfigError(
+                    OPTION_NAMES[key], f"only for the lane scenes ({', '.join(LANE_SCENES)})"
+                )
     return config

@@ -62,6 +62,28 @@ class RoadNetwork:
     sway: Sway
 
 
+@dataclass(frozen=True)
+class Lane:
+    """One long lane without intersections (a tunnel, a corridor): the vehicle drives its
+    centre line from one end, weaving gently across it, at a cruise speed drawn anew for
+    every stretch, with a stop now and then."""
+
+    centre: np.ndarray
+    """(M, 2) the centre line, sampled every ``SAMPLE_SPACING`` metres or closer."""
+    cruise_speed: tuple[float, float]
+    stretch_m: tuple[float, float]
+    """Range of the length of a stretch driven at one cruise speed, m."""
+    weave_m: float
+    """Largest sideways offset of the slow weave about the centre line, m."""
+    weave_period_m: tuple[float, float]
+    """Range of the weave's wavelength along the lane, m."""
+    max_accel: float
+    stop_probability: float
+    """Chance of a stop before each stretch after the first."""
+    stop_duration: tuple[float, float]
+    sway: Sway
+
+
 def turn_shape(radius: float, step: float = 0.01) -> tuple[np.ndarray, float]:
     """A left 90° turn in a frame where the intersection is the origin.
 
@@ -184,6 +206,38 @@ def _random_walk(net: RoadNetwork, rng: np.random.Generator, min_time_s: float) 
     return pieces
 
 
+def _lane_pieces(lane: Lane, rng: np.random.Generator, min_time_s: float) -> list[_Piece]:
+    """Stretches of ``lane`` from its start, each with its own cruise speed, until driving
+    them at their speeds lasts ``min_time_s``; the route weaves up to ``weave_m`` either
+    side of the centre line (a sinusoid of random wavelength, from the centre line)."""
+    centre = lane.centre
+    seg = np.linalg.norm(np.diff(centre, axis=0), axis=1)
+    arc = np.concatenate([[0.0], np.cumsum(seg)])
+    tangent = np.gradient(centre, arc, axis=0)
+    normal = np.column_stack([-tangent[:, 1], tangent[:, 0]])
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    wavelength = float(rng.uniform(*lane.weave_period_m))
+    weave = lane.weave_m * np.sin(2.0 * math.pi * arc / wavelength)
+    points = centre + weave[:, None] * normal
+    pieces: list[_Piece] = []
+    start, time_bound = 0, 0.0
+    while time_bound < min_time_s:
+        if start >= arc.size - 1:
+            raise ValueError(f"the lane ({arc[-1]:.0f} m) is too short for the drive")
+        end = int(np.searchsorted(arc, arc[start] + rng.uniform(*lane.stretch_m)))
+        end = min(end, arc.size - 1)
+        cruise = float(rng.uniform(*lane.cruise_speed))
+        stop = 0.0
+        if not pieces:
+            stop = START_STILL_S
+        elif rng.uniform() < lane.stop_probability:
+            stop = float(rng.uniform(*lane.stop_duration))
+        pieces.append(_Piece(points[start : end + 1], cruise, stop))
+        time_bound += float(arc[end] - arc[start]) / cruise + stop
+        start = end
+    return pieces
+
+
 def _transition(v0: float, v1: float, a_max: float) -> tuple[float, float]:
     """Duration and distance of a smoothstep speed change from ``v0`` to ``v1``."""
     if v0 == v1:
@@ -271,13 +325,18 @@ def fit_path(s: np.ndarray, xy: np.ndarray, window: int = 2000, overlap: int = 2
     return PlanarPath(splines=tuple(splines), starts=np.array(starts), length=float(s[-1]))
 
 
-def plan_drive(net: RoadNetwork, duration_s: float, rng: np.random.Generator) -> VehicleTrajectory:
-    """A random drive through ``net`` lasting at least ``duration_s`` seconds.
+def plan_drive(
+    net: RoadNetwork | Lane, duration_s: float, rng: np.random.Generator
+) -> VehicleTrajectory:
+    """A random drive through ``net`` (a grid, or one lane) lasting at least ``duration_s``.
 
     The route is made long enough that even at every piece's speed limit the
     drive lasts longer than asked; the caller simulates only ``duration_s``.
     """
-    pieces = _random_walk(net, rng, duration_s + 30.0)
+    if isinstance(net, Lane):
+        pieces = _lane_pieces(net, rng, duration_s + 30.0)
+    else:
+        pieces = _random_walk(net, rng, duration_s + 30.0)
     points = [pieces[0].points] + [p.points[1:] for p in pieces[1:]]
     xy = np.concatenate(points)
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=1))])

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import open3d as o3d
-from hybridnav.datasets.simulate.route import RoadNetwork
+from hybridnav.datasets.simulate.route import Lane, RoadNetwork
 from hybridnav.datasets.simulate.texture_tiles import MATERIALS, TILE
 from hybridnav.datasets.simulate.textures import SurfaceShader, make_atlas
 
@@ -56,14 +56,18 @@ class MeshBuilder:
         gain: float,
         offset: float,
         facing_up: bool = False,
+        toward: np.ndarray | None = None,
     ) -> None:
-        """Append triangles, turned to face outwards (from the vertices' centre) or up."""
+        """Append triangles, turned to face outwards (from the vertices' centre), up, or
+        ``toward`` a point."""
         if material not in MATERIALS:
             raise KeyError(material)
         a, b, c = verts[tris[:, 0]], verts[tris[:, 1]], verts[tris[:, 2]]
         normals = np.cross(b - a, c - a)
         if facing_up:
             inward = normals[:, 2] < 0.0
+        elif toward is not None:
+            inward = np.einsum("ij,ij->i", normals, toward - (a + b + c) / 3.0) < 0.0
         else:
             outward = (a + b + c) / 3.0 - verts.mean(axis=0)
             inward = np.einsum("ij,ij->i", normals, outward) < 0.0
@@ -117,6 +121,20 @@ class MeshBuilder:
         verts = np.array([[x0, y0, z], [x1, y0, z], [x1, y1, z], [x0, y1, z]], float)
         self._add(verts, np.array([[0, 1, 2], [0, 2, 3]]), material, 1.0, 0.0, facing_up=True)
 
+    def panel(
+        self,
+        corners: np.ndarray,
+        toward: np.ndarray,
+        material: str,
+        gain: float = 1.0,
+        offset: float = 0.0,
+    ) -> None:
+        """A flat quadrilateral (corners in order around it) facing the point ``toward``:
+        the walls of a curved tunnel are chains of such panels."""
+        corners = np.asarray(corners, float)
+        tris = np.array([[0, 1, 2], [0, 2, 3]])
+        self._add(corners, tris, material, gain, offset, toward=np.asarray(toward, float))
+
     def arrays(self) -> tuple[np.ndarray, ...]:
         return (
             np.vstack(self.vertices),
@@ -162,6 +180,17 @@ def _texture_table(
 
 
 @dataclass(frozen=True)
+class LaneFeatures:
+    """What breaks the smooth walls of a lane scene, every ``spacing_m`` metres: nothing,
+    lamps (above the laser's plane: the camera sees them, the laser does not) or niches
+    (recesses down to the floor, which the laser sees: a tunnel's emergency niches, a
+    hallway's doorways)."""
+
+    kind: str = "none"
+    spacing_m: float = 50.0
+
+
+@dataclass(frozen=True)
 class Scene:
     """Everything the sensors of a navigation session are simulated against."""
 
@@ -170,7 +199,7 @@ class Scene:
     triangles: np.ndarray
     raycaster: o3d.t.geometry.RaycastingScene
     shader: SurfaceShader
-    roads: RoadNetwork
+    roads: RoadNetwork | Lane
     sky: float
     """Grey level of rays that hit nothing."""
     satellites_visible: bool
@@ -195,18 +224,29 @@ class Scene:
         )
 
 
-def build_scene(kind: str, rng: np.random.Generator) -> Scene:
-    """The ``urban`` or ``corridor`` scene, its layout and textures drawn from ``rng``.
+def build_scene(
+    kind: str,
+    rng: np.random.Generator,
+    duration_s: float = 60.0,
+    features: LaneFeatures | None = None,
+) -> Scene:
+    """The scene ``kind`` (``urban``, ``corridor`` or one of ``lane_layouts.SHAPES``),
+    its layout and textures drawn from ``rng``.  A lane scene (tunnel, hallway) is made
+    as long as a drive of ``duration_s`` needs, with ``features`` along its walls.
 
     One ray is cast at once so that open3d builds the BVH here, not lazily inside
     concurrent casts from several threads.
     """
-    from hybridnav.datasets.simulate import scene_layouts
+    from hybridnav.datasets.simulate import lane_layouts, scene_layouts
 
-    builders = {"urban": scene_layouts.urban, "corridor": scene_layouts.corridor}
-    if kind not in builders:
+    if kind in lane_layouts.SHAPES:
+        layout = lane_layouts.lane_layout(kind, rng, duration_s, features or LaneFeatures())
+    elif kind == "urban":
+        layout = scene_layouts.urban(rng)
+    elif kind == "corridor":
+        layout = scene_layouts.corridor(rng)
+    else:
         raise KeyError(kind)
-    layout = builders[kind](rng)
     verts, tris, materials, gains, offsets = layout.mesh.arrays()
     atlas = make_atlas(rng)
     table = _texture_table(verts, tris, materials, gains, offsets, layout.light)

@@ -1,11 +1,12 @@
-"""The two navigation scenes: a city grid (``urban``) and an underground car park (``corridor``).
+"""The grid scenes: a city (``urban``) and an underground car park (``corridor``).
 
 Each layout places its geometry around the lane grid its ``RoadNetwork``
 drives on, with the clearances the route planner relies on: nothing within
 the road (urban: 5 m either side of the centre line, parked cars at 2.6 m
 and beyond and never within 16 m of an intersection; car park: 3.25 m
 either side of an aisle's centre line).  ``tests/simulate`` checks the
-clearance independently against ``world.ply``.
+clearance independently against ``world.ply``.  The lane scenes (tunnels, a
+hallway) are in ``lane_layouts.py``.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from dataclasses import dataclass
 from itertools import pairwise
 
 import numpy as np
-from hybridnav.datasets.simulate.route import RoadNetwork, random_sway
+from hybridnav.datasets.simulate.route import Lane, RoadNetwork, random_sway
 from hybridnav.datasets.simulate.scene import MeshBuilder
 
 BODY_HEIGHT = 0.9
@@ -37,7 +38,7 @@ PARK_CEILING = 2.6
 @dataclass(frozen=True)
 class Layout:
     mesh: MeshBuilder
-    roads: RoadNetwork
+    roads: RoadNetwork | Lane
     light: Callable[[np.ndarray], np.ndarray]
     """Lighting gain of a surface from its unit normal, (N, 3) -> (N,)."""
     sky: float
