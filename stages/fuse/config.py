@@ -260,11 +260,23 @@ class ScanMatchSettings(_Section):
     older_keyframes: int = Field(3, ge=0)
     """A keyframe's scan is also matched to the scans of up to this many keyframes before
     the previous one, while ICP accepts them and they lie within ``max_older_m``, each
-    match started from the chain of consecutive matches in between (``frontend.py``).
+    match started from the chain of consecutive matches in between (``laser_odometry.py``).
     Along a street few surfaces face the motion, and a chain of consecutive matches adds
     up their along-street errors; a match across the chain does not."""
     max_older_m: float = Field(12.0, gt=0.0)
     """Older scans farther than this (by the chain of matches) are not matched."""
+    degenerate_ratio: float | None = Field(1e-2, gt=0.0, lt=1.0)
+    """A match's in-plane direction whose information is below this fraction of its best
+    direction's is degenerate (a tunnel's axis): it gets no information and ICP's motion
+    along it is replaced by the prediction (Zhang, Kaess & Singh 2016).  None: keep every
+    direction.  docs/decisions/26-degenerate-scan-matches.md."""
+    degenerate_min_support: int = Field(20, ge=0)
+    """A weak direction is degenerate only when fewer points than this face it (their
+    residual's Jacobian within 75° of it): weak information from surfaces that face the
+    motion is real, from walls parallel to it is normal-estimation noise."""
+    degeneracy_lever_m: float = Field(10.0, gt=0.0)
+    """Lever arm that puts yaw on the scale of translation for the degeneracy analysis
+    (1 mrad of yaw counts as 1 cm at 10 m, the laser's typical range in a street)."""
 
 
 class GroundSettings(_Section):

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 from hybridnav.datasets.pose_track import PoseTrack
+from hybridnav.stages.fuse.scanmatch import KeyframeMatch
 from scipy.spatial.transform import Rotation
 
 SEARCH_S = 0.5
@@ -26,7 +27,7 @@ MAX_MATCHES = 200
 
 
 def scan_time_offset(
-    matches: list[tuple[int, int, np.ndarray, float, float]],
+    matches: list[KeyframeMatch],
     keyframe_t_ns: np.ndarray,
     dense_t_ns: np.ndarray,
     dense_poses: np.ndarray,
@@ -37,9 +38,9 @@ def scan_time_offset(
         return None
     if len(matches) > MAX_MATCHES:  # evenly spread: bounded memory on long sessions
         matches = [matches[i] for i in np.linspace(0, len(matches) - 1, MAX_MATCHES).astype(int)]
-    i = np.array([m[0] for m in matches])
-    j = np.array([m[1] for m in matches])
-    T_meas = np.stack([m[2] for m in matches])
+    i = np.array([m.target for m in matches])
+    j = np.array([m.source for m in matches])
+    T_meas = np.stack([m.T_L for m in matches])
     deltas = np.arange(-SEARCH_S, SEARCH_S + 1e-9, STEP_S)
     shifts = np.round(deltas * 1e9).astype(np.int64)
     # Every candidate time at once: (candidates, matches) for both ends of each match.

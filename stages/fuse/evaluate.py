@@ -16,6 +16,7 @@ from hybridnav.stages.fuse.metrics import (
     to_evo,
     trajectory_metrics,
 )
+from hybridnav.stages.fuse.scanmatch import KeyframeMatch
 
 
 def evaluate(result: FusionResult, states: StateTrajectory, shared_frame: bool) -> dict:
@@ -51,8 +52,16 @@ def evaluate(result: FusionResult, states: StateTrajectory, shared_frame: bool) 
     return out
 
 
+def degenerate_directions(dropped: list[np.ndarray]) -> dict:
+    """How many directions the degenerate matches dropped, by what dominates each:
+    translation (a tunnel's axis) or yaw (yaw·lever the larger part)."""
+    rows = np.vstack(dropped) if dropped else np.zeros((0, 3))
+    yaw = np.abs(rows[:, 0]) > np.hypot(rows[:, 1], rows[:, 2])
+    return {"total": int(rows.shape[0]), "translation": int((~yaw).sum()), "yaw": int(yaw.sum())}
+
+
 def scan_match_residuals(
-    matches: list[tuple[int, int, np.ndarray, float, float]], poses: np.ndarray, T_B_L: np.ndarray
+    matches: list[KeyframeMatch], poses: np.ndarray, T_B_L: np.ndarray
 ) -> dict:
     """ICP quality, and how far each match is from the optimised relative pose in the scan
     plane (yaw and x, y in the laser frame: what a planar match measures)."""
@@ -60,13 +69,13 @@ def scan_match_residuals(
         return {"matches": 0}
     T_L_B = np.linalg.inv(T_B_L)
     rot, trans = [], []
-    for i, j, T_meas_L, _, _ in matches:
-        T_opt_L = T_L_B @ np.linalg.solve(poses[i], poses[j]) @ T_B_L
-        D = np.linalg.solve(T_meas_L, T_opt_L)
+    for m in matches:
+        T_opt_L = T_L_B @ np.linalg.solve(poses[m.target], poses[m.source]) @ T_B_L
+        D = np.linalg.solve(m.T_L, T_opt_L)
         rot.append(abs(np.degrees(np.arctan2(D[1, 0], D[0, 0]))))
         trans.append(float(np.hypot(D[0, 3], D[1, 3])))
-    fitness = np.array([m[3] for m in matches])
-    rmse = np.array([m[4] for m in matches])
+    fitness = np.array([m.fitness for m in matches])
+    rmse = np.array([m.rmse_m for m in matches])
 
     def stats(x: np.ndarray) -> dict:
         return {
@@ -75,8 +84,11 @@ def scan_match_residuals(
             "max": float(np.max(x)),
         }
 
+    dropped = [m.dropped for m in matches if m.dropped.shape[0]]
     return {
         "matches": len(matches),
+        "degenerate_matches": len(dropped),
+        "dropped_directions": degenerate_directions(dropped),
         "icp_fitness": stats(fitness),
         "icp_point_to_plane_rmse_m": stats(rmse),
         "residual_planar_translation_m": stats(np.asarray(trans)),

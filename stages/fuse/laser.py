@@ -90,3 +90,12 @@ class ScanCursor:
         if best is None or abs(best.t_ns - t_ns) > tolerance_ns:
             return None
         return best
+
+
+def nearest_deskewed(
+    cursor: ScanCursor, T_B_S: np.ndarray, t_ns: int, motion: MotionModel, tolerance_ns: int
+) -> DeskewedScan | None:
+    """The scan nearest ``t_ns`` (within ``tolerance_ns``), de-skewed to it; None when the
+    laser has none that close."""
+    raw = cursor.nearest(t_ns, tolerance_ns)
+    return None if raw is None else deskew(raw, motion, T_B_S, t_ns)

@@ -36,7 +36,7 @@ uses, with the adjoints of the ICP result and of the source's ``T_B_F``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import gtsam
 import numpy as np
@@ -49,6 +49,10 @@ NORMAL_NEIGHBOURS = 2
 MAX_NEIGHBOUR_GAP_M = 0.3
 PLANAR = np.array([2, 3, 4])
 """Tangent indices (rotation z, translation x, y) a horizontal scan observes."""
+DEGENERATE_SIGMA = 1e3
+"""Sigma (m, rad) standing for "no information" where a covariance must be finite."""
+FACING_COS = float(np.cos(np.radians(75.0)))
+"""A point supports a direction when its residual's Jacobian is within 75° of it."""
 MAX_LEVEL_TILT_DEG = 45.0
 """A laser whose plane is tilted more than this is matched in its own plane: levelling
 would squash the scan."""
@@ -69,13 +73,40 @@ def level_frame(R_W_L: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class ScanMatch:
-    """An accepted ICP result: ``T_target_source`` and its information (left, target frame)."""
+    """An accepted ICP result: ``T_target_source`` and its information (left, target frame).
+
+    A degenerate match's information is singular (rank 6 − ``dropped``): ``covariance``
+    then gives the dropped directions ``DEGENERATE_SIGMA`` instead of infinity, for the
+    prediction gate and the chain of matches."""
 
     T_t_s: np.ndarray
     information: np.ndarray
     fitness: float
     rmse_m: float
     points: int
+    covariance: np.ndarray
+    dropped: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    """(d, 3) the in-plane directions given no information, unit vectors in (yaw·lever,
+    x, y) of the target's level frame."""
+
+    @property
+    def degenerate(self) -> bool:
+        return self.dropped.shape[0] > 0
+
+
+@dataclass(frozen=True)
+class KeyframeMatch:
+    """A scan match between two keyframes as the diagnostics read it: keyframes ``target``
+    and ``source``, the measured ``T_L_target_L_source`` in the laser frame (the factor's
+    body-frame measurement moved through ``T_B_L``), and ICP's fitness and RMSE."""
+
+    target: int
+    source: int
+    T_L: np.ndarray
+    fitness: float
+    rmse_m: float
+    dropped: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    """The match's degenerate directions (``ScanMatch.dropped``)."""
 
 
 def normals_2d(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -211,11 +242,77 @@ def match_scans(
     variance = max(float(w @ r**2) / dof, 1e-6)
     scale = np.sqrt([settings.yaw_information_scale] + [settings.information_scale] * 2)
     H = ((J * w[:, None]).T @ J)[np.ix_(PLANAR, PLANAR)] / variance * np.outer(scale, scale)
-    cov = np.linalg.inv(H)
-    cov += np.diag([settings.min_sigma_rad**2, settings.min_sigma_m**2, settings.min_sigma_m**2])
+    floor = np.diag([settings.min_sigma_rad**2, settings.min_sigma_m**2, settings.min_sigma_m**2])
+    rmse = float(np.sqrt(np.mean(r**2)))
+    D = np.diag([1.0 / settings.degeneracy_lever_m, 1.0, 1.0])
+    kept = well_conditioned(H, J[:, PLANAR] @ np.linalg.inv(D), settings)
     info = np.eye(6) / settings.out_of_plane_sigma**2
-    info[np.ix_(PLANAR, PLANAR)] = np.linalg.inv(cov)
-    return ScanMatch(T, info, float(result.fitness), float(np.sqrt(np.mean(r**2))), len(corr))
+    if kept is None:
+        cov = np.linalg.inv(H)
+        cov += floor
+        info[np.ix_(PLANAR, PLANAR)] = np.linalg.inv(cov)
+        return ScanMatch(T, info, float(result.fitness), rmse, len(corr), np.linalg.inv(info))
+    basis, values, dropped = kept
+    # Information on the kept subspace only, with the floor's covariance added there:
+    # B (Λ⁻¹ + B⁺ F B⁺ᵀ)⁻¹ Bᵀ, B the kept eigenvectors in parameter units (B⁺ B = I).
+    pinv = np.linalg.pinv(basis)
+    inner = np.diag(1.0 / values) + pinv @ floor @ pinv.T
+    info[np.ix_(PLANAR, PLANAR)] = basis @ np.linalg.inv(inner) @ basis.T
+    cov = np.linalg.pinv(info[np.ix_(PLANAR, PLANAR)])
+    lever = np.diag([1.0 / settings.degeneracy_lever_m, 1.0, 1.0])
+    for u in dropped:
+        d = lever @ u
+        cov += DEGENERATE_SIGMA**2 * np.outer(d, d) / (d @ d)
+    covariance = np.eye(6) * settings.out_of_plane_sigma**2
+    covariance[np.ix_(PLANAR, PLANAR)] = cov
+    T = _remap(T, init, dropped, settings.degeneracy_lever_m)
+    return ScanMatch(T, info, float(result.fitness), rmse, len(corr), covariance, dropped)
+
+
+def well_conditioned(
+    H: np.ndarray, J: np.ndarray, settings: ScanMatchSettings
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """The degeneracy analysis of a match's in-plane information ``H`` (yaw, x, y).
+
+    Its eigen-decomposition in metric units (yaw times ``degeneracy_lever_m``; ``J`` the
+    residuals' Jacobians in those units, (N, 3)): a direction is degenerate when its
+    eigenvalue is below ``degenerate_ratio`` of the largest *and* fewer than
+    ``degenerate_min_support`` points face it (their Jacobian within 75° of it).  The
+    second test tells a tunnel's axis, whose little information is the noise of the
+    estimated normals of walls parallel to it, from a street's, which is weak but comes
+    from surfaces that face the motion (kerbs, cars, poles, setbacks).  Returns None when
+    every direction is well conditioned, else the kept directions in parameter units
+    (3, r) with their eigenvalues (r,), and the dropped unit directions in metric units
+    (3 − r, 3).
+    """
+    if settings.degenerate_ratio is None:
+        return None
+    D = np.diag([1.0 / settings.degeneracy_lever_m, 1.0, 1.0])
+    values, vectors = np.linalg.eigh(D @ H @ D)
+    weak = values < settings.degenerate_ratio * values[-1]
+    if not weak.any():
+        return None
+    norms = np.maximum(np.linalg.norm(J, axis=1), 1e-12)
+    support = (np.abs(J @ vectors) / norms[:, None] > FACING_COS).sum(axis=0)
+    weak &= support < settings.degenerate_min_support
+    if not weak.any():
+        return None
+    return D @ vectors[:, ~weak], values[~weak], vectors[:, weak].T
+
+
+def _remap(T: np.ndarray, init: np.ndarray, dropped: np.ndarray, lever: float) -> np.ndarray:
+    """ICP's result with its correction of ``init`` along the dropped directions undone:
+    along them the normal equations are noise, and the prediction stands (solution
+    remapping).  Corrections are left perturbations (yaw·lever, x, y)."""
+    D = T @ invert_T(init)
+    delta = np.array([lever * np.arctan2(D[1, 0], D[0, 0]), D[0, 3], D[1, 3]])
+    for u in dropped:
+        delta -= (u @ delta) * u
+    c, s = np.cos(delta[0] / lever), np.sin(delta[0] / lever)
+    step = np.eye(4)
+    step[:2, :2] = [[c, -s], [s, c]]
+    step[:2, 3] = delta[1:]
+    return planar(step @ init)
 
 
 def prediction_chi2(match: ScanMatch, init: np.ndarray, cov_prediction: np.ndarray) -> float:
@@ -223,7 +320,7 @@ def prediction_chi2(match: ScanMatch, init: np.ndarray, cov_prediction: np.ndarr
     predicted ``T_target_source``), with ICP's covariance plus ``cov_prediction`` (2×2,
     the prediction's x, y covariance in the target's level frame)."""
     d = match.T_t_s[:2, 3] - init[:2, 3]
-    cov = np.linalg.inv(match.information)[3:5, 3:5] + cov_prediction
+    cov = match.covariance[3:5, 3:5] + cov_prediction
     return float(d @ np.linalg.solve(cov, d))
 
 
@@ -239,11 +336,25 @@ def between_factor(
     ``T_B_Fb``: where each scan's matching frame was on the body."""
     T_ab = T_B_Fa @ match.T_t_s @ invert_T(T_B_Fb)
     A = gtsam.Pose3(T_B_Fb).AdjointMap() @ gtsam.Pose3(match.T_t_s).inverse().AdjointMap()
-    cov_left = np.linalg.inv(match.information)
-    cov = A @ cov_left @ A.T
-    cov = 0.5 * (cov + cov.T)
+    if match.degenerate:
+        gaussian = _singular_gaussian(match.information, A)
+    else:
+        cov_left = np.linalg.inv(match.information)
+        cov = A @ cov_left @ A.T
+        cov = 0.5 * (cov + cov.T)
+        gaussian = gtsam.noiseModel.Gaussian.Covariance(cov)
     noise = gtsam.noiseModel.Robust.Create(
-        gtsam.noiseModel.mEstimator.Huber.Create(huber_k),
-        gtsam.noiseModel.Gaussian.Covariance(cov),
+        gtsam.noiseModel.mEstimator.Huber.Create(huber_k), gaussian
     )
     return gtsam.BetweenFactorPose3(key_a, key_b, gtsam.Pose3(T_ab), noise)
+
+
+def _singular_gaussian(info_left: np.ndarray, A: np.ndarray) -> gtsam.noiseModel.Gaussian:
+    """The noise model of a degenerate match: information ``A⁻ᵀ Λ A⁻¹`` moved to the factor's
+    tangent, as a square-root information with zero rows for the dropped directions (no
+    information at all, rather than a large finite sigma)."""
+    A_inv = np.linalg.inv(A)
+    info = A_inv.T @ info_left @ A_inv
+    values, vectors = np.linalg.eigh(0.5 * (info + info.T))
+    R = np.sqrt(np.clip(values, 0.0, None))[:, None] * vectors.T
+    return gtsam.noiseModel.Gaussian.SqrtInformation(R, False)

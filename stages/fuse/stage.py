@@ -166,6 +166,7 @@ def _metrics(
     truth: StateTrajectory | None,
 ) -> dict:
     counts = result.counts
+    odometry = frontend.odometry
     used = [k for k, n in counts["added"].items() if n > 0]
     m: dict = {
         "keyframes": int(result.keyframe_t_ns.size),
@@ -178,7 +179,7 @@ def _metrics(
         "frontend": dict(frontend.counts),
         "reader_skips": {name: len(ds.skips_of(name)) for name in ds.sensors},
         "scan_matching": scan_match_residuals(
-            frontend.matches,
+            odometry.matches if odometry is not None else [],
             result.poses,
             frontend.rig.T_B_L if frontend.rig.T_B_L is not None else np.eye(4),
         ),
@@ -187,9 +188,9 @@ def _metrics(
         "initial_state": {"static": result.init.static, "notes": result.init.notes},
         "notes": list(result.notes),
     }
-    if frontend.rig.T_B_L is not None:
+    if odometry is not None:
         offset = scan_time_offset(
-            frontend.matches + frontend.refused,
+            odometry.matches + odometry.refused,
             result.keyframe_t_ns,
             result.dense_t_ns,
             result.dense_poses,
