@@ -270,10 +270,10 @@ class ScanMatchSettings(_Section):
     direction's is degenerate (a tunnel's axis): it gets no information and ICP's motion
     along it is replaced by the prediction (Zhang, Kaess & Singh 2016).  None: keep every
     direction.  docs/decisions/26-degenerate-scan-matches.md."""
-    degenerate_min_support: int = Field(20, ge=0)
-    """A weak direction is degenerate only when fewer points than this face it (their
-    residual's Jacobian within 75° of it): weak information from surfaces that face the
-    motion is real, from walls parallel to it is normal-estimation noise."""
+    degeneracy_probe_m: float = Field(0.2, gt=0.0)
+    """A weak direction is degenerate only when the scans re-matched this far along it
+    fit about as well (``scanmatch._Probe``): weak information from surfaces that face
+    the motion is real, from walls parallel to it is normal-estimation noise."""
     degeneracy_lever_m: float = Field(10.0, gt=0.0)
     """Lever arm that puts yaw on the scale of translation for the degeneracy analysis
     (1 mrad of yaw counts as 1 cm at 10 m, the laser's typical range in a street)."""

@@ -43,6 +43,7 @@ import numpy as np
 import open3d as o3d
 from hybridnav.datasets.geometry import invert_T
 from hybridnav.stages.fuse.config import ScanMatchSettings
+from scipy.spatial import cKDTree
 
 NORMAL_NEIGHBOURS = 2
 """Beams on each side used to estimate a point's in-plane normal."""
@@ -51,8 +52,6 @@ PLANAR = np.array([2, 3, 4])
 """Tangent indices (rotation z, translation x, y) a horizontal scan observes."""
 DEGENERATE_SIGMA = 1e3
 """Sigma (m, rad) standing for "no information" where a covariance must be finite."""
-FACING_COS = float(np.cos(np.radians(75.0)))
-"""A point supports a direction when its residual's Jacobian is within 75° of it."""
 MAX_LEVEL_TILT_DEG = 45.0
 """A laser whose plane is tilted more than this is matched in its own plane: levelling
 would squash the scan."""
@@ -244,8 +243,8 @@ def match_scans(
     H = ((J * w[:, None]).T @ J)[np.ix_(PLANAR, PLANAR)] / variance * np.outer(scale, scale)
     floor = np.diag([settings.min_sigma_rad**2, settings.min_sigma_m**2, settings.min_sigma_m**2])
     rmse = float(np.sqrt(np.mean(r**2)))
-    D = np.diag([1.0 / settings.degeneracy_lever_m, 1.0, 1.0])
-    kept = well_conditioned(H, J[:, PLANAR] @ np.linalg.inv(D), settings)
+    probe = _Probe(target, source.points, T, distance, variance)
+    kept = well_conditioned(H, probe, settings)
     info = np.eye(6) / settings.out_of_plane_sigma**2
     if kept is None:
         cov = np.linalg.inv(H)
@@ -259,45 +258,90 @@ def match_scans(
     inner = np.diag(1.0 / values) + pinv @ floor @ pinv.T
     info[np.ix_(PLANAR, PLANAR)] = basis @ np.linalg.inv(inner) @ basis.T
     cov = np.linalg.pinv(info[np.ix_(PLANAR, PLANAR)])
-    lever = np.diag([1.0 / settings.degeneracy_lever_m, 1.0, 1.0])
     for u in dropped:
-        d = lever @ u
-        cov += DEGENERATE_SIGMA**2 * np.outer(d, d) / (d @ d)
+        cov += DEGENERATE_SIGMA**2 * _dominant(u)
     covariance = np.eye(6) * settings.out_of_plane_sigma**2
     covariance[np.ix_(PLANAR, PLANAR)] = cov
     T = _remap(T, init, dropped, settings.degeneracy_lever_m)
     return ScanMatch(T, info, float(result.fitness), rmse, len(corr), covariance, dropped)
 
 
+class _Probe:
+    """The match's cost with correspondences found anew after moving the source: what the
+    scans really say about a direction, where the normal equations may only echo the
+    noise of the estimated normals."""
+
+    def __init__(
+        self, target: PlanarScan, source: np.ndarray, T: np.ndarray, gate_m: float, var: float
+    ) -> None:
+        self.tree = cKDTree(target.points[:, :2])
+        self.target, self.source, self.T = target, source, T
+        self.gate, self.variance = gate_m, var
+        self.base = self.cost(np.eye(4))
+
+    def cost(self, step: np.ndarray) -> float:
+        """Sum of squared point-to-plane residuals (each at most the gate) after ``step``."""
+        T = step @ self.T
+        p = self.source @ T[:3, :3].T + T[:3, 3]
+        _, j = self.tree.query(p[:, :2])
+        r = np.einsum("ni,ni->n", p - self.target.points[j], self.target.normals[j])
+        return float(np.minimum(r * r, self.gate**2).sum())
+
+    def information(self, direction: np.ndarray, lever: float, step_m: float) -> float:
+        """Information along a unit metric direction (yaw·lever, x, y): the cost's mean rise
+        for steps of ±``step_m`` over ``step_m²/2``, in units of the residuals' variance."""
+        rise = 0.0
+        for sign in (1.0, -1.0):
+            yaw, x, y = sign * step_m * direction
+            c, s = np.cos(yaw / lever), np.sin(yaw / lever)
+            step = np.eye(4)
+            step[:2, :2] = [[c, -s], [s, c]]
+            step[:2, 3] = x, y
+            rise += 0.5 * (self.cost(step) - self.base)
+        return 2.0 * rise / (step_m**2 * self.variance)
+
+
 def well_conditioned(
-    H: np.ndarray, J: np.ndarray, settings: ScanMatchSettings
+    H: np.ndarray, probe: _Probe, settings: ScanMatchSettings
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """The degeneracy analysis of a match's in-plane information ``H`` (yaw, x, y).
 
-    Its eigen-decomposition in metric units (yaw times ``degeneracy_lever_m``; ``J`` the
-    residuals' Jacobians in those units, (N, 3)): a direction is degenerate when its
-    eigenvalue is below ``degenerate_ratio`` of the largest *and* fewer than
-    ``degenerate_min_support`` points face it (their Jacobian within 75° of it).  The
-    second test tells a tunnel's axis, whose little information is the noise of the
-    estimated normals of walls parallel to it, from a street's, which is weak but comes
-    from surfaces that face the motion (kerbs, cars, poles, setbacks).  Returns None when
-    every direction is well conditioned, else the kept directions in parameter units
-    (3, r) with their eigenvalues (r,), and the dropped unit directions in metric units
-    (3 − r, 3).
+    Its eigen-decomposition in metric units (yaw times ``degeneracy_lever_m``): a
+    direction is degenerate when its eigenvalue is below ``degenerate_ratio`` of the
+    largest *and* re-matching the scans moved ``degeneracy_probe_m`` along it raises
+    the cost by less than that ratio of the largest direction's information would
+    (``_Probe``).  The probe tells a tunnel's axis, whose little information in the
+    normal equations is the noise of the normals estimated on walls parallel to it
+    (0.7 % of the lateral information on a simulated tunnel, as much as a street with
+    set-back facades), from a street's, where the moved scan lands on other surfaces.
+    Returns None when every direction is well conditioned, else the kept directions in
+    parameter units (3, r) with their eigenvalues (r,), and the dropped unit directions
+    in metric units (3 − r, 3).
     """
     if settings.degenerate_ratio is None:
         return None
-    D = np.diag([1.0 / settings.degeneracy_lever_m, 1.0, 1.0])
+    lever = settings.degeneracy_lever_m
+    D = np.diag([1.0 / lever, 1.0, 1.0])
     values, vectors = np.linalg.eigh(D @ H @ D)
     weak = values < settings.degenerate_ratio * values[-1]
     if not weak.any():
         return None
-    norms = np.maximum(np.linalg.norm(J, axis=1), 1e-12)
-    support = (np.abs(J @ vectors) / norms[:, None] > FACING_COS).sum(axis=0)
-    weak &= support < settings.degenerate_min_support
+    best = probe.information(vectors[:, -1], lever, settings.degeneracy_probe_m)
+    for i in np.flatnonzero(weak):
+        seen = probe.information(vectors[:, i], lever, settings.degeneracy_probe_m)
+        weak[i] = seen < settings.degenerate_ratio * best
     if not weak.any():
         return None
-    return D @ vectors[:, ~weak], values[~weak], vectors[:, weak].T
+    return np.linalg.inv(D) @ vectors[:, ~weak], values[~weak], vectors[:, weak].T
+
+
+def _dominant(u: np.ndarray) -> np.ndarray:
+    """The projector onto a dropped direction's dominant part, translation (0, x, y) or yaw:
+    the σ standing for "none" must not leak through the other part's small share."""
+    if abs(u[0]) > np.hypot(u[1], u[2]):
+        return np.diag([1.0, 0.0, 0.0])
+    t = np.array([0.0, u[1], u[2]]) / np.hypot(u[1], u[2])
+    return np.outer(t, t)
 
 
 def _remap(T: np.ndarray, init: np.ndarray, dropped: np.ndarray, lever: float) -> np.ndarray:

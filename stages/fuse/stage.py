@@ -188,6 +188,14 @@ def _metrics(
         "initial_state": {"static": result.init.static, "notes": result.init.notes},
         "notes": list(result.notes),
     }
+    degenerate = m["scan_matching"].get("degenerate_matches", 0)
+    if degenerate:
+        dropped = m["scan_matching"]["dropped_directions"]
+        m["notes"].append(
+            f"{degenerate} of {m['scan_matching']['matches']} scan matches degenerate (the "
+            f"scan cannot see {dropped['translation']} translation and {dropped['yaw']} yaw "
+            "directions, e.g. along a tunnel): no information along them"
+        )
     if odometry is not None:
         offset = scan_time_offset(
             odometry.matches + odometry.refused,

@@ -166,7 +166,7 @@ def test_claimed_yaw_sigma_is_honest_to_within_a_factor_of_two(step):
         match = match_scans(target, source, init, ScanMatchSettings())
         assert not isinstance(match, str), match
         found.append(_error(match.T_t_s, true)[2])
-        claimed.append(np.sqrt(np.linalg.inv(match.information)[2, 2]))
+        claimed.append(np.sqrt(match.covariance[2, 2]))
     ratio = np.sqrt(np.mean(np.square(claimed)) / np.mean(np.square(found)))
     assert 1.0 < ratio < 2.2, ratio
 
@@ -333,7 +333,7 @@ def test_between_factor_noise_is_the_icp_covariance_seen_from_the_body():
     corr = np.eye(6)
     corr[2, 4] = corr[4, 2] = 0.5
     cov_left = corr * np.outer(sigmas, sigmas)
-    match = ScanMatch(T_t_s, np.linalg.inv(cov_left), 1.0, 0.0, 100)
+    match = ScanMatch(T_t_s, np.linalg.inv(cov_left), 1.0, 0.0, 100, cov_left)
     factor = between_factor(match, 0, 1, T_B_F[0], T_B_F[1], 1.345)
     claimed = factor.noiseModel().noise().covariance()
     measured = gtsam.Pose3(factor.measured().matrix())
@@ -357,7 +357,7 @@ def test_prediction_gate_adds_the_prediction_covariance_to_icp_s():
     init = np.eye(4)
     init[:2, 3] = (2.50, 0.04)
     info = np.diag([1.0, 1.0, 1e6, 1.0 / 0.03**2, 1.0 / 0.01**2, 1.0])
-    match = ScanMatch(T, info, 0.9, 0.01, 500)
+    match = ScanMatch(T, info, 0.9, 0.01, 500, np.linalg.inv(info))
     assert prediction_chi2(match, init, np.zeros((2, 2))) == pytest.approx(9.0)
     widened = prediction_chi2(match, init, np.diag([0.04**2, 0.0]))
     assert widened == pytest.approx(0.09**2 / 0.05**2)
