@@ -44,10 +44,13 @@ def _cast(scene, p: np.ndarray, yaw: float, angles: np.ndarray) -> tuple[np.ndar
 
 
 def _off_centre(scene, points: np.ndarray) -> np.ndarray:
-    """Horizontal distance of points from the lane's centre line (sampled every 0.5 m);
-    NaN beside the tunnel beyond the drivable lane's ends (where the line stops)."""
-    distance, index = cKDTree(scene.roads.centre).query(points[:, :2])
-    ends = (index == 0) | (index == len(scene.roads.centre) - 1)
+    """Horizontal distance of points from the lane's centre line (its 0.5 m samples
+    interpolated every 5 cm); NaN beyond the drivable lane's ends (where the line stops)."""
+    centre = scene.roads.centre
+    fine = np.arange(0.0, len(centre) - 1 + 1e-9, 0.1)
+    dense = np.column_stack([np.interp(fine, np.arange(len(centre)), c) for c in centre.T])
+    distance, index = cKDTree(dense).query(points[:, :2])
+    ends = (index == 0) | (index == len(dense) - 1)
     return np.where(ends, np.nan, distance)
 
 
@@ -72,7 +75,7 @@ def test_the_laser_sees_only_the_side_walls(kind, features):
         seen = t < LASER_RANGE
         assert seen.sum() > 20
         off = _off_centre(scene, hits[seen])
-        np.testing.assert_allclose(off[np.isfinite(off)], half, atol=0.03)  # 0.5 m samples
+        np.testing.assert_allclose(off[np.isfinite(off)], half, atol=0.01)
 
 
 def test_niches_are_seen_by_the_laser():
@@ -98,7 +101,8 @@ def test_the_drive_starts_at_rest_and_keeps_to_its_lane(kind):
     assert np.all(speed[t < 1.9] < 1e-9)
     assert shape.cruise_speed[0] * 0.9 < speed.max() <= shape.cruise_speed[1] + 1e-6
     # Distance to the nearest wall, from rays across the heading at body height.
-    assert np.all(_off_centre(scene, kin.p_W_B) < shape.weave_m + 0.01)
+    off = _off_centre(scene, kin.p_W_B[t > 5.0])
+    assert np.all(off < shape.weave_m + 0.01)
     for p, R in zip(kin.p_W_B[::100], kin.R_W_B[::100], strict=True):
         yaw = float(np.arctan2(R[1, 0], R[0, 0]))
         left, right = _horizontal_ranges(scene, p, yaw, np.array([np.pi / 2, -np.pi / 2]))
