@@ -32,6 +32,10 @@ planar scan cannot see get ``out_of_plane_sigma``.  It is
 computed for a left perturbation in the target's level frame and moved to the
 right perturbation of the body-frame relative pose that ``BetweenFactorPose3``
 uses, with the adjoints of the ICP result and of the source's ``T_B_F``.
+
+Degenerate matches (``well_conditioned``: a tunnel's axis, a street ICP cannot read
+along) get no information along what the scan cannot see, and keep the prediction
+there (docs/fusion-degeneracy.md).
 """
 
 from __future__ import annotations
