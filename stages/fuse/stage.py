@@ -196,6 +196,7 @@ def _metrics(
     """``fuse_metrics.json``: factor counts, diagnostics, and the accuracy of the files in
     ``out`` when the dataset has a truth (``evaluate.evaluate_outputs``)."""
     counts = result.counts
+    odometry = frontend.odometry
     used = [k for k, n in counts["added"].items() if n > 0]
     m: dict = {
         "keyframes": int(result.keyframe_t_ns.size),
@@ -208,7 +209,7 @@ def _metrics(
         "frontend": dict(frontend.counts),
         "reader_skips": {name: len(ds.skips_of(name)) for name in ds.sensors},
         "scan_matching": scan_match_residuals(
-            frontend.matches,
+            odometry.matches if odometry is not None else [],
             result.poses,
             frontend.rig.T_B_L if frontend.rig.T_B_L is not None else np.eye(4),
         ),
@@ -220,9 +221,17 @@ def _metrics(
         "trust": verdict.as_dict(),
         "notes": list(result.notes),
     }
-    if frontend.rig.T_B_L is not None:
+    degenerate = m["scan_matching"].get("degenerate_matches", 0)
+    if degenerate:
+        dropped = m["scan_matching"]["dropped_directions"]
+        m["notes"].append(
+            f"{degenerate} of {m['scan_matching']['matches']} scan matches degenerate (the "
+            f"scan cannot see {dropped['translation']} translation and {dropped['yaw']} yaw "
+            "directions, e.g. along a tunnel): no information along them"
+        )
+    if odometry is not None:
         offset = scan_time_offset(
-            frontend.matches + frontend.refused,
+            odometry.matches + odometry.refused,
             result.keyframe_t_ns,
             result.dense_t_ns,
             result.dense_poses,
