@@ -14,6 +14,10 @@ class ReportConfig(BaseModel):
     """Segment lengths of the relative pose error (SPEC section 7)."""
     figure_dpi: int = Field(110, gt=20)
     """Resolution of the PNG figures."""
+    figure_workers: int = Field(2, ge=1)
+    """Figures drawn at once, each in a forked child process (1: in place).  Parallel
+    drawing shortens the stage's wall time on an idle machine and costs CPU time for the
+    forks (docs/throughput.md, docs/decisions/25-report-figures-and-images.md)."""
     overlays: int = Field(6, ge=0)
     """Calibration overlays (laser points on images) shown in the report."""
     rerun: bool = True

@@ -268,7 +268,7 @@ def notes_section(c: Collected) -> Section | None:
 
 def build_sections(c: Collected, root: Path, config: ReportConfig) -> tuple[Section, ...]:
     """Every section that has content, in report order."""
-    fw = FigureWriter(root, config.figure_dpi)
+    fw = FigureWriter(root, config.figure_dpi, config.figure_workers)
     found = (
         health_section(c, fw),
         calibration_section(c, fw, config),
