@@ -1,7 +1,7 @@
 """Profile one stage of one finished run in this process, with cProfile.
 
 Usage: ``.venv/bin/python -m hybridnav.benchmarks.profile_stage DATASET OUT STAGE
-[--config FILE] [--calibration FILE] [--top N] [--stats FILE] [--work DIR]``
+[--config FILE] [--calibration FILE] [--top N] [--stats FILE] [--work DIR] [--no-profile]``
 
 ``OUT/<dataset>/`` must hold the outputs of the stages before ``STAGE`` (a finished
 ``hybridnav run``); the stage writes into ``--work`` (default: a temporary folder), so
@@ -44,6 +44,9 @@ def main() -> None:
     parser.add_argument("--top", type=int, default=25)
     parser.add_argument("--stats", type=Path, default=None, help="write the pstats here")
     parser.add_argument("--work", type=Path, default=None, help="keep the outputs here")
+    parser.add_argument(
+        "--no-profile", action="store_true", help="only time it (no profiler overhead)"
+    )
     args = parser.parse_args()
     stages = {name: load_object(spec) for name, spec in STAGES.items()}
     config = load_run_config(args.config, run_config_model(stages))
@@ -60,17 +63,20 @@ def main() -> None:
         )
         profile = cProfile.Profile(time.process_time)
         t0, cpu0, all0 = time.perf_counter(), time.process_time(), _cpu_with_children()
-        profile.runcall(stages[args.stage].run, ctx)
+        if args.no_profile:
+            stages[args.stage].run(ctx)
+        else:
+            profile.runcall(stages[args.stage].run, ctx)
         wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
         cpu_all = _cpu_with_children() - all0
-    if args.stats is not None:
+    if args.stats is not None and not args.no_profile:
         profile.dump_stats(args.stats)
     load = os.getloadavg()[0]
     print(
         f"{args.stage} on {ds.name}: {wall:.2f} s wall, {cpu:.2f} s CPU in this process, "
         f"{cpu_all:.2f} s with its children (load {load:.1f})"
     )
-    for key in ("cumulative", "tottime"):
+    for key in () if args.no_profile else ("cumulative", "tottime"):
         text = io.StringIO()
         pstats.Stats(profile, stream=text).sort_stats(key).print_stats(args.top)
         print(text.getvalue())
