@@ -4,8 +4,11 @@ Order of work: detect the target in every image and segment every view's
 scans (once); search the stand's laser features with the nominal ``T_BS`` as
 a guide when there is one; run the stand's own method (paper, hoang or
 checkerboard); search the features again guided by that estimate (which
-recovers views whose segments the first search could not place) and run
-the methods again; the joint refinement starts from the best of them.
+recovers views whose segments the first search could not place; never, unsaid,
+losing the views the first estimate accepted) and run the methods again; the
+joint refinement starts from the best of them.  On a chessboard the segments
+are chosen across views instead (``board_consensus.py``), and joint does not
+run when the views leave directions that only a prior holds.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from hybridnav.datasets.dataset import Dataset
 from hybridnav.datasets.geometry import invert_T
 from hybridnav.pipeline.errors import CalibrationError, ConfigError
 from hybridnav.pipeline.stage import Progress, no_progress
+from hybridnav.stages.calibrate.board_consensus import choose_board_segments
 from hybridnav.stages.calibrate.checkerboard import calibrate_checkerboard
 from hybridnav.stages.calibrate.config import CalibrateConfig, Method
 from hybridnav.stages.calibrate.hoang import calibrate_hoang
@@ -54,6 +58,8 @@ class CalibrationRun:
     guess: np.ndarray | None
     """The nominal ``T_CL`` used as a guide (never as the answer), if any."""
     timings: dict[str, float] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+    """What the run decided that the user should know (e.g. a second search not taken)."""
 
     @property
     def chosen(self) -> str:
@@ -115,16 +121,20 @@ def calibrate_views(
     wanted = methods_to_run(stand.type, config.method)
     base = BASE[stand.type]
     timings: dict[str, float] = {}
+    notes: list[str] = []
     t0 = time.perf_counter()
-    views = find_features(raw, stand, guess, config)
     failures: dict[str, str] = {}
     start: MethodResult | None = None
-    try:
-        start = _run_one(base, views, stand, K, guess, config, None)
-    except CalibrationError as exc:
-        failures[base] = str(exc)
-    if start is not None:
-        views = find_features(raw, stand, start.T_C_L, config, estimate=True)
+    if base == "checkerboard":
+        views, start = _checkerboard_first(raw, stand, K, guess, config, failures)
+    else:
+        views = find_features(raw, stand, guess, config)
+        try:
+            start = _run_one(base, views, stand, K, guess, config, None)
+        except CalibrationError as exc:
+            failures[base] = str(exc)
+        if start is not None:
+            views = _second_search(raw, stand, views, start, config, notes)
     timings["first pass"] = time.perf_counter() - t0
     helper = start.T_C_L if start is not None else guess
     results: dict[str, MethodResult] = {}
@@ -135,8 +145,20 @@ def calibrate_views(
                 raise CalibrationError(
                     f"joint: no starting estimate ({failures.get(base, base + ' failed')})"
                 )
-            origin = results.get(base, start)
-            results[method] = _run_one(method, views, stand, K, helper, config, origin)
+            if method == "joint" and start is not None and start.observability:
+                held = start.observability["unobservable"]
+                if held:
+                    raise CalibrationError(
+                        "joint: not run: the views leave "
+                        + "; ".join(h.split(": held")[0] for h in held)
+                        + " undetermined and joint has no prior for them ("
+                        + f"{base} holds them at the prior, see calibrate_metrics.json)"
+                    )
+            if method == base and base == "checkerboard" and start is not None:
+                results[method] = start
+            else:
+                origin = results.get(base, start)
+                results[method] = _run_one(method, views, stand, K, helper, config, origin)
             failures.pop(method, None)
         except CalibrationError as exc:
             failures[method] = str(exc)
@@ -144,7 +166,54 @@ def calibrate_views(
     failures = {m: why for m, why in failures.items() if m in wanted}
     if not results:
         raise CalibrationError("; ".join(failures.values()))
-    return CalibrationRun(stand, views, results, failures, guess, timings)
+    return CalibrationRun(stand, views, results, failures, guess, timings, notes)
+
+
+def _checkerboard_first(
+    raw: list[RawView], stand, K, guess, config: CalibrateConfig, failures: dict[str, str]
+) -> tuple[list[View], MethodResult | None]:
+    """Board segments chosen across views, then the checkerboard method on them.
+
+    No second, estimate-guided search follows: the consensus already judged every
+    view against the estimate, and an estimate whose unobservable directions are
+    prior values cannot judge a segment's position along them.
+    """
+    try:
+        chosen = choose_board_segments(raw, stand, guess, config)
+    except CalibrationError as exc:
+        failures["checkerboard"] = str(exc)
+        return find_features(raw, stand, guess, config), None
+    try:
+        start = calibrate_checkerboard(chosen.views, K, chosen.solution.T_C_L, config, guess)
+    except CalibrationError as exc:
+        failures["checkerboard"] = str(exc)
+        return chosen.views, None
+    return chosen.views, start
+
+
+def _second_search(
+    raw: list[RawView], stand, views: list[View], start: MethodResult, config, notes: list[str]
+) -> list[View]:
+    """The features searched again, guided by the first estimate — unless that would leave
+    fewer than ``min_views`` of the views the first estimate accepted (then it says why)."""
+    again = find_features(raw, stand, start.T_C_L, config, estimate=True)
+    kept = {v.t_ns for v in again if v.valid}
+    first = [
+        v for v in views if start.outcomes.get(v.t_ns, None) and start.outcomes[v.t_ns].accepted
+    ]
+    if sum(v.t_ns in kept for v in first) >= min(config.min_views, len(first)):
+        return again
+    reasons: dict[str, int] = {}
+    for v in again:
+        if v.reason and any(f.t_ns == v.t_ns for f in first):
+            reasons[v.reason] = reasons.get(v.reason, 0) + 1
+    notes.append(
+        f"the search guided by the first estimate kept {sum(v.t_ns in kept for v in first)} of "
+        f"the {len(first)} views it accepted ("
+        + "; ".join(f"{n}× {r}" for r, n in reasons.items())
+        + "): the first search's features are kept"
+    )
+    return views
 
 
 def calibrate_dataset(

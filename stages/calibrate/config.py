@@ -112,6 +112,66 @@ class JointSettings(_Section):
     constrained."""
 
 
+# --- calib-rig (issue 27): priors of unobservable directions and the board segment choice ---
+
+
+class PriorSettings(_Section):
+    """What holds the directions of ``T_CL`` that the views leave unobservable
+    (docs/decisions/27-observability-priors.md)."""
+
+    nominal_rotation_sigma_deg: float = Field(5.0, gt=0.0)
+    """1-sigma of the nominal mounting (``T_BS``) as a prior on each rotation axis."""
+    nominal_translation_sigma_m: float = Field(0.05, gt=0.0)
+    """1-sigma of the nominal mounting as a prior on each translation axis."""
+    level_laser: bool = True
+    """Without ``T_BS``, when every board shares one vertical (boards standing on the floor,
+    turned about the vertical): assume the scan plane is level, i.e. perpendicular to that
+    vertical (a planar robot's laser).  Off: such sessions fail, naming what is missing."""
+    level_sigma_deg: float = Field(2.0, gt=0.0)
+    """1-sigma of the level-laser assumption on the laser's roll and pitch."""
+    laser_height_m: float | None = None
+    """Measured height of the laser's scan plane above the camera's centre (m, along the
+    vertical, positive up), the direction vertical boards never observe."""
+    laser_height_sigma_m: float = Field(0.005, gt=0.0)
+    """1-sigma of ``laser_height_m``."""
+    unknown_height_sigma_m: float = Field(0.3, gt=0.0)
+    """Without ``laser_height_m``, an unobservable height is held at 0 with this 1-sigma
+    (and the report says it was not determined)."""
+    free_rotation_sigma_deg: float = Field(10.0, gt=0.0)
+    """Scale against which a direction without any prior is judged observable (rotation)."""
+    free_translation_sigma_m: float = Field(0.2, gt=0.0)
+    """The same for a translation direction without any prior."""
+    range_scale_sigma: float = Field(0.1, gt=0.0)
+    """Prior 1-sigma of the laser/camera range scale (1 = the laser's ranges agree with the
+    camera's board distances); held at 1 when the views do not determine it."""
+    fit_range_scale: bool = True
+    """Estimate a global range scale between laser and camera (laser range calibration or a
+    wrong square size) instead of letting a rotation absorb it."""
+    observable_ratio: float = Field(2.0, gt=1.0)
+    """A direction comes from the data when the data alone give it a 1-sigma at most the
+    prior's divided by this; otherwise the prior holds it (and the report says so)."""
+
+
+class ConsensusSettings(_Section):
+    """The choice of each view's board segment across views (``board_consensus.py``,
+    docs/decisions/27-board-consensus.md)."""
+
+    hypothesis_tol_m: float = Field(0.06, gt=0.0)
+    """A candidate segment agrees with a hypothesis of ``T_CL`` when its ends and middle lie
+    this close to the board line the hypothesis predicts (before the range scale is fitted:
+    a 5 % scale error is 50 mm at 1 m)."""
+    accept_tol_m: float = Field(0.015, gt=0.0)
+    """After the fit, a view's board segment must lie this close (RMS) to its board plane,
+    or ``outlier_sigma`` robust sigmas of the others if that is larger."""
+    max_candidates: int = Field(8, ge=1)
+    """Candidate segments per view kept for the hypotheses (best placement score first)."""
+    max_hypotheses: int = Field(4000, ge=10)
+    """View pairs × candidates tried at most (sampled with ``seed`` beyond that)."""
+    degenerate_spread_deg: float = Field(5.0, gt=0.0)
+    """Board normals whose RMS angle out of a common plane is below this share one vertical
+    (every board upright, turned only about the vertical)."""
+
+
 class CalibrateConfig(_Section):
     """How ``T_CL`` is found on a calibration session."""
 
@@ -142,6 +202,8 @@ class CalibrateConfig(_Section):
     rings: RingSettings = RingSettings()
     laser_settings: LaserSettings = LaserSettings()
     joint: JointSettings = JointSettings()
+    priors: PriorSettings = PriorSettings()
+    consensus: ConsensusSettings = ConsensusSettings()
     overlays: bool = True
     """Write ``overlays/<t_ns>.png``: laser points projected through the estimate."""
     overlay_scale: float = Field(0.5, gt=0.0, le=1.0)

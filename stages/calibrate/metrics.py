@@ -145,6 +145,8 @@ def method_metrics(
         "reprojection_rms_px": res.reprojection_rms_px,
         "warnings": list(res.warnings),
     }
+    if res.observability is not None:
+        out["observability"] = res.observability
     out.update(detection_shares(res, views, stand, K))
     if truth is not None and truth.T_C_L is not None:
         out.update(pose_errors(res.T_C_L, truth.T_C_L, res.covariance))

@@ -38,6 +38,9 @@ class MethodResult:
     warnings: tuple[str, ...] = ()
     features: dict[int, dict[str, float | str]] = field(default_factory=dict)
     """Per view: p23, p34, p34_line, pB3, alpha_root (paper and hoang)."""
+    observability: dict | None = None
+    """What the views determined and what a prior held, per direction (checkerboard,
+    ``observability.Observability.as_dict``)."""
 
     @property
     def used(self) -> int:

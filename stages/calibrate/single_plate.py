@@ -42,7 +42,31 @@ def _singleplate_segment(
     ``check_edges``: edge lines in O the two ends must lie on (either way round) when
     the placement has a guess of ``T_CL``.
     """
-    best: tuple[float, LaserObservation] | None = None
+    found = plate_candidates(
+        scan, segments, min_len, max_len, placement, settings, label, names, check_edges
+    )
+    if not found:
+        raise Rejected(f"laser: no {label} plate segment on the laser line")
+    return min(found, key=lambda c: c[0])[1]
+
+
+def plate_candidates(
+    scan: AveragedScan,
+    segments: list[Segment],
+    min_len: float,
+    max_len: float,
+    placement: Placement,
+    settings: LaserSettings,
+    label: str,
+    names: tuple[str, str],
+    check_edges: dict | None = None,
+) -> list[tuple[float, LaserObservation]]:
+    """Every segment that could be the plate, with its placement misfit (smaller: likelier).
+
+    The single best one is the choice of one view alone; the checkerboard's segment
+    choice across views (``board_consensus``) looks at all of them.
+    """
+    found: list[tuple[float, LaserObservation]] = []
     sign = 1 if scan.angle_increment > 0 else -1
     for k, seg in enumerate(segments):
         if seg.n < settings.min_points:
@@ -72,11 +96,8 @@ def _singleplate_segment(
             p1=background_return(scan, end_high, sign),
             p5=background_return(scan, end_low, -sign),
         )
-        if best is None or score < best[0]:
-            best = (score, obs)
-    if best is None:
-        raise Rejected(f"laser: no {label} plate segment on the laser line")
-    return best[1]
+        found.append((score, obs))
+    return found
 
 
 def find_hoang(
@@ -118,6 +139,27 @@ def _trim_to_board(
     return replace(obs, segments={"board": trimmed})
 
 
+def board_candidates(
+    scan: AveragedScan,
+    segments: list[Segment],
+    stand: CheckerboardStand,
+    placement: Placement,
+    settings: LaserSettings,
+) -> list[tuple[float, LaserObservation]]:
+    """Every segment of the scan that could be the chessboard (length, jumps, placement)."""
+    w, h = stand.board_size
+    return plate_candidates(
+        scan,
+        segments,
+        0.3 * min(w, h),
+        1.2 * math.hypot(w, h),
+        placement,
+        settings,
+        "board",
+        ("left", "right"),
+    )
+
+
 def find_board(
     scan: AveragedScan,
     segments: list[Segment],
@@ -129,17 +171,10 @@ def find_board(
 
     With an estimate of ``T_CL`` the segment is trimmed to the board's outline.
     """
-    w, h = stand.board_size
-    obs = _singleplate_segment(
-        scan,
-        segments,
-        0.3 * min(w, h),
-        1.2 * math.hypot(w, h),
-        placement,
-        settings,
-        "board",
-        ("left", "right"),
-    )
+    found = board_candidates(scan, segments, stand, placement, settings)
+    if not found:
+        raise Rejected("laser: no board plate segment on the laser line")
+    obs = min(found, key=lambda c: c[0])[1]
     if placement.T_C_L is None:
         return obs
     obs = _trim_to_board(obs, stand, placement)

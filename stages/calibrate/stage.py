@@ -45,6 +45,7 @@ def metrics_document(run: CalibrationRun, ds: Dataset, config: CalibrateConfig) 
             m: method_metrics(r, run.views, run.stand, K, truth) for m, r in run.results.items()
         },
         "failures": dict(run.failures),
+        "notes": list(run.notes),
         "nominal_guide": run.guess is not None,
         "has_truth": bool(truth is not None and truth.T_C_L is not None),
     }

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from hybridnav.datasets.geometry import make_T, so3_exp
 from hybridnav.datasets.stands import CheckerboardStand, Hoang2014Stand, Morozov2024Stand
-from hybridnav.stages.calibrate.checkerboard import calibrate_checkerboard, linear_start
+from hybridnav.stages.calibrate.checkerboard import calibrate_checkerboard
 from hybridnav.stages.calibrate.config import CalibrateConfig
 from hybridnav.stages.calibrate.hoang import calibrate_hoang
 from hybridnav.stages.calibrate.joint import calibrate_joint
@@ -152,9 +152,9 @@ def board_views(count: int = 8, one_axis: bool = False) -> tuple[CheckerboardSta
     return stand, views
 
 
-def test_checkerboard_exact_linear_and_refined() -> None:
+def test_checkerboard_exact_without_a_start() -> None:
+    """No start and no nominal: the consensus over the views' own segments starts it."""
     _, views = board_views()
-    assert _err(linear_start(views)) < 1e-6  # exact data: the closed form is exact too
     res = calibrate_checkerboard(views, exact.K, None, CONFIG)
     assert _err(res.T_C_L) < 1e-6
     assert not res.warnings
@@ -171,7 +171,10 @@ def test_degenerate_board_motion_is_named() -> None:
     the methods say so instead of returning a confident answer."""
     stand, views = board_views(one_axis=True)
     res = calibrate_checkerboard(views, exact.K, NOMINAL, CONFIG)
-    assert any("translation along the laser's z axis" in w for w in res.warnings), res.warnings
+    assert any("laser height above the camera" in w for w in res.warnings), res.warnings
+    height = res.observability["axes"][5]
+    assert height["source"] == "prior" and height["sigma"] > 100.0  # mm: the prior's σ
+    assert abs(local(NOMINAL, res.T_C_L)[5]) < 1e-6  # held at the start's height (1 µm)
     joint = calibrate_joint(views, stand, exact.K, NOMINAL, CONFIG)
     assert any("poorly constrained" in w for w in joint.warnings)
     assert np.all(np.isfinite(joint.covariance))
