@@ -38,7 +38,7 @@ from hybridnav.stages.calibrate.config import CalibrateConfig
 from hybridnav.stages.calibrate.observability import ObservableSolution, Prior
 from hybridnav.stages.calibrate.observations import LaserObservation, View
 from hybridnav.stages.calibrate.placement import placement_for
-from hybridnav.stages.calibrate.single_plate import board_candidates
+from hybridnav.stages.calibrate.single_plate import board_candidates, trim_to_board
 from hybridnav.stages.calibrate.views import RawView
 
 LO_ROUNDS = 3
@@ -121,14 +121,30 @@ def _miss(T: np.ndarray, plane: tuple[np.ndarray, float], probe_L: np.ndarray) -
     return float(np.max(np.abs(probe_L @ m[:2] - (d - n @ T[:3, 3])))) / rho
 
 
+def _rms_miss(T: np.ndarray, scale: float, plane: tuple[np.ndarray, float], c: Candidate) -> float:
+    """RMS range residual (m) of all the candidate's beams against the board plane: the
+    fit's own residual, so that the acceptance compares like with like."""
+    n, d = plane
+    seg = c.obs.segments["board"]
+    u = np.column_stack([np.cos(seg.angles), np.sin(seg.angles), np.zeros(len(seg.angles))])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r_pred = (d - n @ T[:3, 3]) / (u @ (T[:3, :3].T @ n))
+    res = np.nan_to_num(scale * seg.ranges - r_pred, nan=1e3, posinf=1e3, neginf=1e3)
+    return float(np.sqrt(np.mean(res**2)))
+
+
 def _best_per_view(
-    T: np.ndarray, planes, cands: list[Candidate], n_views: int
+    T: np.ndarray, planes, cands: list[Candidate], n_views: int, scale: float | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Per view: the candidate nearest the predicted line (index into cands) and its miss."""
+    """Per view: the candidate nearest the predicted line (index into cands) and its miss
+    (the probes' largest distance for a hypothesis; with ``scale``, the RMS residual)."""
     best = np.full(n_views, -1)
     miss = np.full(n_views, math.inf)
     for k, c in enumerate(cands):
-        e = _miss(T, planes[c.view], c.probe_L)
+        if scale is None:
+            e = _miss(T, planes[c.view], c.probe_L)
+        else:
+            e = _rms_miss(T, scale, planes[c.view], c)
         if e < miss[c.view]:
             miss[c.view], best[c.view] = e, k
     return best, miss
@@ -189,8 +205,11 @@ def choose_board_segments(
     accepted, chosen, miss, solution, prior = consensus(bases, cands, nominal, config)
     planes = [board_plane_C(v.target.T_C_O) for v in bases]  # type: ignore[union-attr]
     T = solution.T_C_L
+    trim = not solution.analysis.unobservable
     for i, vi in enumerate(usable):
-        if accepted[i]:
+        if accepted[i] and trim:
+            views[vi] = _trimmed(views[vi], cands[chosen[i]].obs, stand, T, config)
+        elif accepted[i]:
             views[vi] = replace(views[vi], laser=cands[chosen[i]].obs)
         else:
             views[vi] = replace(
@@ -198,6 +217,18 @@ def choose_board_segments(
                 reason=_mismatch_reason(T, planes[i], cands, i, miss[i], int(accepted.sum())),
             )
     return ConsensusResult(views, solution, prior)
+
+
+def _trimmed(
+    view: View, obs: LaserObservation, stand: CheckerboardStand, T: np.ndarray, config
+) -> View:
+    """The view with its segment cut to the board's outline through ``T`` (a hand or an
+    arm continuing the board's line is not the board), when ``T`` is wholly from data."""
+    assert view.target is not None
+    cut = trim_to_board(obs, stand, placement_for(stand, view.target.T_C_O, T, None))
+    if len(cut.segments["board"].angles) < config.laser_settings.min_points:
+        return replace(view, reason="laser: the board segment lies outside the board's outline")
+    return replace(view, laser=cut)
 
 
 def start_from_views(views: list[View], config: CalibrateConfig) -> np.ndarray:
@@ -236,7 +267,8 @@ def consensus(
     solution: ObservableSolution | None = None
     prior: Prior | None = None
     for _ in range(LO_ROUNDS):
-        chosen, miss = _best_per_view(T, planes, cands, n_views)
+        scale = None if solution is None else solution.range_scale
+        chosen, miss = _best_per_view(T, planes, cands, n_views, scale)
         limit = tol if solution is None else _accept_limit(solution, config)
         new = miss < limit
         if solution is not None and (np.array_equal(new, accepted) or new.sum() < need):
@@ -246,7 +278,7 @@ def consensus(
         solution, prior = fit_views(used, T, nominal, config)
         T = solution.T_C_L
     assert solution is not None and prior is not None
-    chosen, miss = _best_per_view(T, planes, cands, n_views)
+    chosen, miss = _best_per_view(T, planes, cands, n_views, solution.range_scale)
     return accepted, chosen, miss, solution, prior
 
 
@@ -269,7 +301,7 @@ def _mismatch_reason(T, plane, cands, i: int, miss: float, others: int) -> str:
     cos = abs(float(nearest.obs.segments["board"].normal @ m[:2])) / rho
     turned = math.degrees(math.acos(min(1.0, cos)))
     return (
-        f"laser: no segment on the image's board plane (nearest {1000 * miss:.0f} mm off, "
+        f"laser: no segment on the image's board plane (nearest {1000 * miss:.0f} mm RMS off, "
         f"turned {turned:.0f}° from it) while {others} other views agree: "
         "image and scan of different board poses (mismatched pair?)"
     )

@@ -12,6 +12,7 @@ determined (docs/decisions/27-observability-priors.md).
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 from hybridnav.stages.calibrate.config import CalibrateConfig
@@ -23,6 +24,7 @@ from hybridnav.stages.calibrate.observability import (
     solve_observable,
 )
 from hybridnav.stages.calibrate.observations import View
+from scipy.stats import f as f_dist
 
 
 def board_plane_C(T_C_O: np.ndarray) -> tuple[np.ndarray, float]:
@@ -102,8 +104,72 @@ def make_prior(
 def fit_views(
     views: list[View], T: np.ndarray, nominal: np.ndarray | None, config: CalibrateConfig
 ) -> tuple[ObservableSolution, Prior]:
-    """``T_CL`` from the board beams of ``views`` (each with its chosen segment), from ``T``."""
+    """``T_CL`` from the board beams of ``views`` (each with its chosen segment), from ``T``.
+
+    A global range scale is estimated only when it explains the views significantly
+    better than scale 1 (F-test on the per-view mean squares: the views, not the
+    beams, are the independent units, since a bent board or a reflectance bias is
+    shared by every beam of a view); with boards at nearly one distance a scale and
+    a shift along the line of sight cannot be told apart, and it stays 1.
+    """
     normals = np.array([board_plane_C(v.target.T_C_O)[0] for v in views])  # type: ignore[union-attr]
     v_up, degenerate = session_vertical(normals, config)
     prior = make_prior(T, nominal, v_up, degenerate, config)
-    return solve_observable(board_beams(views), prior, normals, config), prior
+    beams = board_beams(views)
+    fixed = solve_observable(beams, prior, normals, config, fit_scale=False)
+    if not config.priors.fit_range_scale:
+        return _with_test(fixed, "calibrate.priors.fit_range_scale off"), prior
+    free = solve_observable(beams, prior, normals, config, fit_scale=True)
+    group = pose_groups(views)
+    n_poses = int(group.max()) + 1
+    ss0 = _pose_sum(fixed.view_mean_squares(), group)
+    ss1 = _pose_sum(free.view_mean_squares(), group)
+    dof = n_poses - free.analysis.rank
+    if dof < 1:
+        why = f"not testable: {n_poses} distinct board poses, {free.analysis.rank} unknowns"
+        return _with_test(fixed, "held at 1: " + why), prior
+    F = (ss0 - ss1) / max(ss1 / dof, 1e-30)
+    crit = float(f_dist.ppf(config.priors.range_scale_confidence, 1, dof))
+    text = (
+        f"F = {F:.1f} against {crit:.1f} over {n_poses} distinct board poses (RMS "
+        f"{1000 * math.sqrt(ss0 / n_poses):.1f} mm at scale 1, "
+        f"{1000 * math.sqrt(ss1 / n_poses):.1f} mm at {free.range_scale:.4f})"
+    )
+    if crit < F:
+        return _with_test(free, "estimated: " + text), prior
+    return _with_test(fixed, "held at 1: " + text), prior
+
+
+POSE_TOL_M = 0.01
+"""Views whose boards lie within this (m, at three points of the board) are one pose seen
+again."""
+
+
+def pose_groups(views: list[View]) -> np.ndarray:
+    """Label per view: views of the same board pose (a board held still over several
+    frames) share one, so that a test counts poses, not repeated frames."""
+    corners = np.array([[-0.2, -0.2], [0.2, -0.2], [0.0, 0.2]])
+    keys = []
+    for v in views:
+        T = v.target.T_C_O  # type: ignore[union-attr]
+        keys.append(np.concatenate([T[:3, 1:3] @ c + T[:3, 3] for c in corners]))
+    labels = np.full(len(views), -1)
+    n = 0
+    for i in range(len(views)):
+        if labels[i] >= 0:
+            continue
+        for j in range(i, len(views)):
+            if labels[j] < 0 and np.max(np.abs(keys[j] - keys[i])) < POSE_TOL_M:
+                labels[j] = n
+        n += 1
+    return labels
+
+
+def _pose_sum(per_view: np.ndarray, group: np.ndarray) -> float:
+    """Sum over poses of each pose's mean of its views' mean squares."""
+    n = np.bincount(group)
+    return float(np.sum(np.bincount(group, weights=per_view) / n))
+
+
+def _with_test(sol: ObservableSolution, text: str) -> ObservableSolution:
+    return replace(sol, analysis=replace(sol.analysis, range_scale_test=text))

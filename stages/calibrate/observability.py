@@ -108,6 +108,8 @@ class Observability:
     range_scale: float
     range_scale_sigma: float
     range_scale_source: str
+    range_scale_test: str = ""
+    """Why the range scale was estimated or held at 1 (the view-level F-test)."""
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -119,6 +121,7 @@ class Observability:
             "range_scale": self.range_scale,
             "range_scale_sigma": self.range_scale_sigma,
             "range_scale_source": self.range_scale_source,
+            "range_scale_test": self.range_scale_test,
         }
 
     def warnings(self) -> list[str]:
@@ -145,6 +148,11 @@ class ObservableSolution:
     """(M,) per-beam range residual after the scale (m)."""
     view: np.ndarray
     analysis: Observability
+
+    def view_mean_squares(self) -> np.ndarray:
+        """Per view: mean squared range residual (m²), the unit of the view-level tests."""
+        n = np.maximum(np.bincount(self.view), 1)
+        return np.bincount(self.view, weights=self.residuals_m**2) / n
 
 
 def normal_spread_deg(normals: np.ndarray) -> tuple[float, np.ndarray]:
@@ -187,7 +195,11 @@ def _direction_name(vec: np.ndarray, T: np.ndarray, vertical_C: np.ndarray | Non
 
 
 def solve_observable(
-    beams: BoardBeams, prior: Prior, normals: np.ndarray, config: CalibrateConfig
+    beams: BoardBeams,
+    prior: Prior,
+    normals: np.ndarray,
+    config: CalibrateConfig,
+    fit_scale: bool,
 ) -> ObservableSolution:
     """The directions the views determine, solved from them; the rest held by ``prior``.
 
@@ -195,7 +207,7 @@ def solve_observable(
         CalibrationError: a direction without any prior is not determined by the views.
     """
     settings = config.priors
-    n_par = 7 if settings.fit_range_scale else 6
+    n_par = 7 if fit_scale else 6
     S = prior.sigma[:n_par]
     fun0 = _residual_fun(beams, prior.T_C_L)
 
@@ -263,11 +275,7 @@ def solve_observable(
         axes=tuple(axes),
         range_scale=scale,
         range_scale_sigma=math.sqrt(cov7[SCALE, SCALE]),
-        range_scale_source=(
-            "fixed at 1 (calibrate.priors.fit_range_scale off)"
-            if n_par == 6
-            else _source(share[SCALE])
-        ),
+        range_scale_source=("held at 1" if n_par == 6 else _source(share[SCALE])),
     )
     return ObservableSolution(T, cov7[:6, :6], scale, res * beams.sigma, beams.view, analysis)
 

@@ -119,7 +119,7 @@ def find_hoang(
     )  # fmt: skip
 
 
-def _trim_to_board(
+def trim_to_board(
     obs: LaserObservation, stand: CheckerboardStand, placement: Placement
 ) -> LaserObservation:
     """Keep the board beams that an estimate of ``T_CL`` puts on the board.
@@ -177,7 +177,7 @@ def find_board(
     obs = min(found, key=lambda c: c[0])[1]
     if placement.T_C_L is None:
         return obs
-    obs = _trim_to_board(obs, stand, placement)
+    obs = trim_to_board(obs, stand, placement)
     if len(obs.segments["board"].angles) < settings.min_points:
         raise Rejected("laser: the board segment lies outside the board's outline")
     return obs
