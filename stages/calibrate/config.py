@@ -147,6 +147,9 @@ class PriorSettings(_Section):
     fit_range_scale: bool = True
     """Estimate a global range scale between laser and camera (laser range calibration or a
     wrong square size) instead of letting a rotation absorb it."""
+    range_scale_confidence: float = Field(0.95, gt=0.5, lt=1.0)
+    """Confidence of the view-level F-test that must find a range scale other than 1 before
+    it is estimated (otherwise it stays 1 and the test is reported)."""
     observable_ratio: float = Field(2.0, gt=1.0)
     """A direction comes from the data when the data alone give it a 1-sigma at most the
     prior's divided by this; otherwise the prior holds it (and the report says so)."""
@@ -170,6 +173,22 @@ class ConsensusSettings(_Section):
     degenerate_spread_deg: float = Field(5.0, gt=0.0)
     """Board normals whose RMS angle out of a common plane is below this share one vertical
     (every board upright, turned only about the vertical)."""
+
+
+class CornerSettings(_Section):
+    """The X-junction test of chessboard corners (``checkerboard_corners.py``,
+    docs/decisions/27-x-junction-corners.md)."""
+
+    ring_radius: float = Field(0.5, gt=0.0, lt=1.0)
+    """Radius of the grey-level ring sampled around each corner, in square sizes."""
+    min_symmetry: float = Field(0.8, ge=-1.0, le=1.0)
+    """Least correlation of the ring with itself turned by 180°: an X-junction is point
+    symmetric (≈ 1); a corner beside a marker, a glare or an occluder is not."""
+    max_quarter: float = Field(-0.3, ge=-1.0, le=1.0)
+    """Largest correlation of the ring with itself turned by 90°: an X-junction's
+    quadrants alternate (≈ −1)."""
+    min_kept_fraction: float = Field(0.5, gt=0.0, le=1.0)
+    """A grid keeping fewer of its corners than this is refused as a whole."""
 
 
 class CalibrateConfig(_Section):
@@ -204,6 +223,7 @@ class CalibrateConfig(_Section):
     joint: JointSettings = JointSettings()
     priors: PriorSettings = PriorSettings()
     consensus: ConsensusSettings = ConsensusSettings()
+    corners: CornerSettings = CornerSettings()
     overlays: bool = True
     """Write ``overlays/<t_ns>.png``: laser points projected through the estimate."""
     overlay_scale: float = Field(0.5, gt=0.0, le=1.0)
