@@ -78,7 +78,9 @@ def observe_target(
     image: np.ndarray, camera: CameraConfig, stand, config: CalibrateConfig
 ) -> TargetObservation:
     if isinstance(stand, CheckerboardStand):
-        points_O, points_px = detect_corners(image, camera, stand, config.chessboard_exhaustive)
+        points_O, points_px = detect_corners(
+            image, camera, stand, config.chessboard_exhaustive, config.corners
+        )
         fit = np.zeros(len(points_O))
     else:
         det = detect_rings(image, camera, stand, config.rings)
