@@ -78,7 +78,9 @@ def make_prior(
             *(f"nominal T_BS ± {1000 * st:g} mm",) * 3,
         )
         sigma = np.array([sr, sr, sr, st, st, st, p.range_scale_sigma])
-        return Prior(guess, sigma, np.ones(7, bool), (*what, *scale), v_up)
+        forced = np.zeros(7, bool)
+        forced[[0, 1, 5]] = degenerate
+        return Prior(guess, sigma, np.ones(7, bool), (*what, *scale), v_up, forced)
     sigma = np.array([free_r, free_r, free_r, free_t, free_t, free_t, p.range_scale_sigma])
     held = np.zeros(7, bool)
     held[6] = True
@@ -98,6 +100,9 @@ def make_prior(
             else f"calibrate.priors.laser_height_m = {height:g} ± "
             f"{1000 * p.laser_height_sigma_m:g} mm"
         )
+        forced = np.zeros(7, bool)
+        forced[[0, 1, 5]] = True
+        return Prior(T, sigma, held, tuple(what), v_up, forced)
     return Prior(T, sigma, held, tuple(what), v_up)
 
 

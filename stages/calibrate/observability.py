@@ -73,6 +73,10 @@ class Prior:
     """(7,) what the prior on each axis is, in words."""
     vertical_C: np.ndarray | None = None
     """Up in the camera frame, when known (names translations 'height')."""
+    forced: np.ndarray | None = None
+    """(7,) axes held whatever the beams say: on boards that all share one vertical, the
+    height and the tilt change the residuals only through the noise of the board normals,
+    so what the beams seem to tell about them is that noise."""
 
 
 @dataclass(frozen=True)
@@ -84,11 +88,15 @@ class AxisSource:
     """1-sigma, in ``unit``."""
     unit: str
     source: str
-    """``data``, ``prior`` or ``data+prior`` (a mixed direction)."""
+    """``data`` (the axis lies in the solved subspace), ``prior`` (in the held one) or
+    ``data+prior`` (a mixed direction)."""
     prior: str
     """What the prior on this axis is."""
     data_share: float
-    """Share of the axis' variance that comes from the solved (data) subspace."""
+    """Share of the axis in the solved subspace (1: from the data alone)."""
+    sigma_data: float
+    """1-sigma the data alone give it, the held directions taken as exact (``sigma``
+    adds their prior uncertainty carried through the solve)."""
 
 
 @dataclass(frozen=True)
@@ -216,7 +224,8 @@ def solve_observable(
 
     J = numeric_jacobian(lambda x: fun0(full(x)), n_par)
     M = (S[:, None] * (J.T @ J)) * S[None, :]
-    U_o, U_u, lam = _split(M, prior.held[:n_par], settings.observable_ratio, prior)
+    forced = np.zeros(n_par, bool) if prior.forced is None else prior.forced[:n_par]
+    U_o, U_u, lam = _split(M, prior.held[:n_par], forced, settings.observable_ratio, prior)
     y = np.zeros(U_o.shape[1])
     w = np.ones(len(beams.r))
 
@@ -238,27 +247,43 @@ def solve_observable(
     J = numeric_jacobian(lambda e: fun0(x + full(e)) * w, n_par)
     s2 = float(np.sum((res * w) ** 2) / max(len(res) - U_o.shape[1], 1))
     Mw = (S[:, None] * (J.T @ J)) * S[None, :]
-    # Laplace posterior with a unit (whitened) prior on the held directions only:
-    # Cov = (M + P)⁻¹ = Cov·M·Cov (the data's part) + Cov·P·Cov (the prior's part).
-    P = U_u @ U_u.T
-    cov_w = np.linalg.inv(Mw / max(1.0, s2) + P + 1e-12 * np.eye(n_par))
-    part_data = cov_w @ (Mw / max(1.0, s2)) @ cov_w
+    # The held coordinates z keep their (whitened, unit) prior; the solved ones y are the
+    # conditional solve given z: y = ŷ − M_yy⁻¹·M_yz·z.  So Cov(y) = M_yy⁻¹ (the data's
+    # part) + G·Gᵀ (the held directions' uncertainty carried into y), Cov(z) = I.
+    U = np.column_stack([U_o, U_u])
+    Mb = U.T @ (Mw / max(1.0, s2)) @ U
+    k = U_o.shape[1]
+    inv_oo = np.linalg.inv(Mb[:k, :k] + 1e-12 * np.eye(k))
+    G = -inv_oo @ Mb[:k, k:]
+    data_b = np.zeros((n_par, n_par))
+    data_b[:k, :k] = inv_oo
+    cov_b = data_b.copy()
+    cov_b[:k, :k] += G @ G.T
+    cov_b[:k, k:] = G
+    cov_b[k:, :k] = G.T
+    cov_b[k:, k:] = np.eye(n_par - k)
+    cov_w = U @ cov_b @ U.T
+    part_data = U @ data_b @ U.T
     cov7 = np.zeros((7, 7))
     cov7[:n_par, :n_par] = S[:, None] * cov_w * S[None, :]
     share = np.ones(7)
-    share[:n_par] = np.clip(np.diag(part_data) / np.maximum(np.diag(cov_w), 1e-300), 0.0, 1.0)
+    share[:n_par] = np.clip(np.sum(U_o**2, axis=1), 0.0, 1.0)
+    sigma_data = np.zeros(7)
+    sigma_data[:n_par] = S * np.sqrt(np.maximum(np.diag(part_data), 0.0))
     axes = []
     for i in range(6):
         rot = i < 3
         src = _source(share[i])
+        unit = math.degrees(1.0) if rot else 1000.0
         axes.append(
             AxisSource(
                 ROTATION_NAMES[i] if rot else translation_name(T, i - 3, prior.vertical_C),
-                math.sqrt(cov7[i, i]) * (math.degrees(1.0) if rot else 1000.0),
+                math.sqrt(cov7[i, i]) * unit,
                 "deg" if rot else "mm",
                 src,
                 prior.what[i],
                 float(share[i]),
+                float(sigma_data[i]) * unit,
             )
         )
     spread, _ = normal_spread_deg(normals)
@@ -281,7 +306,7 @@ def solve_observable(
 
 
 def _split(
-    M: np.ndarray, held: np.ndarray, ratio: float, prior: Prior
+    M: np.ndarray, held: np.ndarray, forced: np.ndarray, ratio: float, prior: Prior
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Solved and held subspaces (columns, whitened chart) and the eigenvalues judged.
 
@@ -291,7 +316,7 @@ def _split(
     ``ratio²``, i.e. data σ above prior σ / ratio.
     """
     n = len(M)
-    f, h = np.flatnonzero(~held), np.flatnonzero(held)
+    f, h = np.flatnonzero(~held), np.flatnonzero(held & ~forced)
     M_ff = M[np.ix_(f, f)]
     lam_f, V_f = np.linalg.eigh(M_ff) if len(f) else (np.zeros(0), np.zeros((0, 0)))
     for lv, vec in zip(lam_f, V_f.T, strict=True):
@@ -308,7 +333,7 @@ def _split(
     if len(f):
         schur = schur - M[np.ix_(h, f)] @ np.linalg.solve(M_ff, M[np.ix_(f, h)])
     lam_h, V_h = np.linalg.eigh(0.5 * (schur + schur.T))
-    U_u = np.zeros((n, 0))
+    U_u = np.eye(n)[:, np.flatnonzero(forced)]
     solved = [np.eye(n)[:, f]]
     for lv, vec in zip(lam_h, V_h.T, strict=True):
         u = np.zeros(n)
