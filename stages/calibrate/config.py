@@ -141,9 +141,10 @@ class PriorSettings(_Section):
     """Scale against which a direction without any prior is judged observable (rotation)."""
     free_translation_sigma_m: float = Field(0.2, gt=0.0)
     """The same for a translation direction without any prior."""
-    range_scale_sigma: float = Field(0.1, gt=0.0)
+    range_scale_sigma: float = Field(0.03, gt=0.0)
     """Prior 1-sigma of the laser/camera range scale (1 = the laser's ranges agree with the
-    camera's board distances); held at 1 when the views do not determine it."""
+    camera's board distances; datasheets give ±1–3 %); when the views do not call for a
+    scale it is held at 1 and this σ is carried into the translation's σ."""
     fit_range_scale: bool = True
     """Estimate a global range scale between laser and camera (laser range calibration or a
     wrong square size) instead of letting a rotation absorb it."""

@@ -215,7 +215,7 @@ def solve_observable(
         CalibrationError: a direction without any prior is not determined by the views.
     """
     settings = config.priors
-    n_par = 7 if fit_scale else 6
+    n_par = 7  # a scale not fitted is held at 1, its prior σ carried into the others
     S = prior.sigma[:n_par]
     fun0 = _residual_fun(beams, prior.T_C_L)
 
@@ -224,7 +224,8 @@ def solve_observable(
 
     J = numeric_jacobian(lambda x: fun0(full(x)), n_par)
     M = (S[:, None] * (J.T @ J)) * S[None, :]
-    forced = np.zeros(n_par, bool) if prior.forced is None else prior.forced[:n_par]
+    forced = np.zeros(n_par, bool) if prior.forced is None else prior.forced[:n_par].copy()
+    forced[SCALE] |= not fit_scale
     U_o, U_u, lam = _split(M, prior.held[:n_par], forced, settings.observable_ratio, prior)
     y = np.zeros(U_o.shape[1])
     w = np.ones(len(beams.r))
@@ -296,11 +297,12 @@ def solve_observable(
             f"{_direction_name(full(u), T, prior.vertical_C)}: held by the prior "
             f"({_held_by(full(u), prior)})"
             for u in U_u.T
+            if fit_scale or abs(u[SCALE]) < 0.9  # a scale held by choice is reported apart
         ),
         axes=tuple(axes),
         range_scale=scale,
         range_scale_sigma=math.sqrt(cov7[SCALE, SCALE]),
-        range_scale_source=("held at 1" if n_par == 6 else _source(share[SCALE])),
+        range_scale_source=("held at 1" if not fit_scale else _source(share[SCALE])),
     )
     return ObservableSolution(T, cov7[:6, :6], scale, res * beams.sigma, beams.view, analysis)
 

@@ -220,7 +220,8 @@ def _corner(scan: AveragedScan, idx: np.ndarray, settings: LaserSettings, k: int
     point is the shorter one's far end; peeling that end off point by point would
     shred the shorter surface into single beams.  The corner is the point farthest
     from the chord between the run's ends (Douglas–Peucker): split there when it is
-    beyond the split tolerance, else peel the end point (a stray end return).
+    beyond the split tolerance and leaves a plate's ``min_points`` on each side, else peel
+    the end point (a stray or mixed return at the end).
     """
     pts = scan.points[idx]
     chord = pts[-1] - pts[0]
@@ -233,7 +234,9 @@ def _corner(scan: AveragedScan, idx: np.ndarray, settings: LaserSettings, k: int
     th = scan.angles[idx[j]]
     cos_inc = max(abs(math.cos(th) * normal[0] + math.sin(th) * normal[1]), 0.05)
     far = dist[j] > max(settings.split_min_m, settings.split_sigma * scan.sigma[idx[j]] * cos_inc)
-    return j if far else k
+    m = settings.min_points
+    inner = m <= j <= len(idx) - 1 - m  # both sides long enough to be plates of their own
+    return j if far and inner else k
 
 
 def _merge(scan: AveragedScan, pieces: list[np.ndarray], settings: LaserSettings) -> list[Segment]:
