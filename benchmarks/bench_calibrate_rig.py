@@ -10,6 +10,7 @@ range scale (1, 0.95), over seeds no test uses:
   ``yaw_only`` they must be as good as on ``full`` with the same views;
 * the held directions (roll, pitch, height on ``yaw_only``): their distance
   from the prior's value and the σ reported for them (the prior's σ);
+* honesty: the observable directions' error over their reported σ;
 * mismatched pairs found, good views wrongly rejected, views whose chosen
   segment is not the board (distractor picks), the range scale's error;
 * the worst case of every figure, not only the mean.
@@ -95,6 +96,12 @@ def run_session(options: RigBoardOptions, config: CalibrateConfig) -> dict[str, 
         "horizontal_error_mm": 1000.0 * math.hypot(err[3], err[4]),
         "height_error_mm": 1000.0 * abs(err[5]),
         "tilt_error_deg": math.degrees(math.hypot(err[0], err[1])),
+        "yaw_error_over_sigma": abs(err[2]) / math.radians(axes[2]["sigma"]) if axes else None,
+        "horizontal_error_over_sigma": max(
+            abs(err[3]) / (axes[3]["sigma"] / 1000.0), abs(err[4]) / (axes[4]["sigma"] / 1000.0)
+        )
+        if axes
+        else None,
         "held": [a["name"] for a in axes if a["source"] == "prior"],
         "sigma": {a["name"]: a["sigma"] for a in axes},
         "range_scale": obs.get("range_scale"),
@@ -118,6 +125,8 @@ def _summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
         "tilt_error_deg",
         "range_scale_error",
         "laser_rms_mm",
+        "yaw_error_over_sigma",
+        "horizontal_error_over_sigma",
     ):
         vals = np.array([r[key] for r in ok], dtype=float)
         if len(vals):

@@ -51,7 +51,7 @@ def test_mismatched_pairs_rejected_with_their_reason(yaw_only_run) -> None:
 
 
 def test_unobservable_directions_equal_their_prior(yaw_only_run) -> None:
-    session, run = yaw_only_run
+    _, run = yaw_only_run
     res = run.results["checkerboard"]
     axes = {a["name"]: a for a in res.observability["axes"]}
     assert {n for n, a in axes.items() if a["source"] == "prior"} == HELD
