@@ -143,8 +143,8 @@ class PriorSettings(_Section):
     """The same for a translation direction without any prior."""
     range_scale_sigma: float = Field(0.03, gt=0.0)
     """Prior 1-sigma of the laser/camera range scale (1 = the laser's ranges agree with the
-    camera's board distances; datasheets give ±1–3 %); when the views do not call for a
-    scale it is held at 1 and this σ is carried into the translation's σ."""
+    camera's board distances; datasheets give ±1–3 %), the scale against which the data's
+    σ of an estimated scale is judged."""
     fit_range_scale: bool = True
     """Estimate a global range scale between laser and camera (laser range calibration or a
     wrong square size) instead of letting a rotation absorb it."""

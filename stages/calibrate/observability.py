@@ -215,8 +215,10 @@ def solve_observable(
         CalibrationError: a direction without any prior is not determined by the views.
     """
     settings = config.priors
-    n_par = 7  # a scale not fitted is held at 1, its prior σ carried into the others
-    S = prior.sigma[:n_par]
+    n_par = 7
+    S = prior.sigma[:n_par].copy()
+    if not fit_scale:
+        S[SCALE] = 1e-9  # held at exactly 1: the σ of the rest assume the laser's ranges true
     fun0 = _residual_fun(beams, prior.T_C_L)
 
     def full(x: np.ndarray) -> np.ndarray:
