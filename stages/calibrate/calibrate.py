@@ -154,7 +154,9 @@ def calibrate_views(
                         + " undetermined and joint has no prior for them ("
                         + f"{base} holds them at the prior, see calibrate_metrics.json)"
                     )
-            if method == base and base == "checkerboard" and start is not None:
+            if method == base == "checkerboard":
+                if start is None:  # the first pass's failure stands: no second try from scratch
+                    raise CalibrationError(failures[base])
                 results[method] = start
             else:
                 origin = results.get(base, start)
