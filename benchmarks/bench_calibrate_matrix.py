@@ -145,8 +145,8 @@ def summarise(rows: list[dict]) -> dict[str, dict]:
         ratio = np.array([x["error_over_sigma"] for x in mets])
         out[m] = {
             "runs": len(mets),
-            "delta_t_percent": 100.0 * float(np.mean([x["delta_t"] for x in mets])),
-            "delta_t_max_percent": 100.0 * float(np.max([x["delta_t"] for x in mets])),
+            "delta_t_percent": float(np.mean([x["delta_t_percent"] for x in mets])),
+            "delta_t_max_percent": float(np.max([x["delta_t_percent"] for x in mets])),
             "rotation_error_deg": float(np.mean([x["rotation_error_deg"] for x in mets])),
             "ratio_rms": float(np.sqrt(np.mean(ratio**2))),
             "ratio_rms_per_component": np.sqrt(np.mean(ratio**2, axis=0)).tolist(),
@@ -191,7 +191,7 @@ def main() -> None:
                 joint = row.get("methods", {}).get("joint")
                 hs = row.get("honest_sigma") or {}
                 what = (
-                    f"joint δ_t {100 * joint['delta_t']:.2f} %, rot "
+                    f"joint δ_t {joint['delta_t_percent']:.2f} %, rot "
                     f"{joint['rotation_error_deg']:.3f}°, err/σ "
                     + " ".join(f"{x:+.1f}" for x in joint["error_over_sigma"])
                     if joint

@@ -46,6 +46,9 @@ class MethodResult:
     """Joint: the spread of ``T_CL`` over view resamples (``view_bootstrap.py``)."""
     honest_sigma: Any = None
     """Joint: formal σ beside the bootstrap's and the one reported (``HonestSigma``)."""
+    observability: dict | None = None
+    """What the views determined and what a prior held, per direction (checkerboard,
+    ``observability.Observability.as_dict``)."""
 
     @property
     def used(self) -> int:

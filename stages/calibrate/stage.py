@@ -47,6 +47,7 @@ def metrics_document(run: CalibrationRun, ds: Dataset, config: CalibrateConfig) 
         },
         "failures": dict(run.failures),
         "edge_response": run.edge_response.as_dict() if run.edge_response else None,
+        "notes": list(run.notes),
         "nominal_guide": run.guess is not None,
         "has_truth": bool(truth is not None and truth.T_C_L is not None),
     }
