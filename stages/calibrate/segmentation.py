@@ -200,8 +200,6 @@ def _split(scan: AveragedScan, idx: np.ndarray, settings: LaserSettings) -> list
     if not np.any(bad):
         return [idx]
     k = int(np.argmax(np.where(bad, np.abs(res), -1.0)))
-    if k in (0, len(idx) - 1):
-        k = _corner(scan, idx, settings, k)
     if k == 0:
         return [idx[:1], *_split(scan, idx[1:], settings)]
     if k == len(idx) - 1:
@@ -210,33 +208,6 @@ def _split(scan: AveragedScan, idx: np.ndarray, settings: LaserSettings) -> list
     # The farthest point is a corner or a mixed return: give it to the side it fits, if any.
     pieces = [*_split(scan, left, settings), idx[k : k + 1], *_split(scan, right, settings)]
     return pieces
-
-
-def _corner(scan: AveragedScan, idx: np.ndarray, settings: LaserSettings, k: int) -> int:
-    """Where to split a run whose worst point (against its own line) is an end point.
-
-    When two surfaces meet without a breakpoint (a board's end touching a wall at the
-    same range), one line through both is pulled towards the longer one and its worst
-    point is the shorter one's far end; peeling that end off point by point would
-    shred the shorter surface into single beams.  The corner is the point farthest
-    from the chord between the run's ends (Douglas–Peucker): split there when it is
-    beyond the split tolerance and leaves a plate's ``min_points`` on each side, else peel
-    the end point (a stray or mixed return at the end).
-    """
-    pts = scan.points[idx]
-    chord = pts[-1] - pts[0]
-    length = float(np.linalg.norm(chord))
-    if length < 1e-9 or len(idx) < 3:
-        return k
-    normal = np.array([-chord[1], chord[0]]) / length
-    dist = np.abs((pts - pts[0]) @ normal)
-    j = 1 + int(np.argmax(dist[1:-1]))
-    th = scan.angles[idx[j]]
-    cos_inc = max(abs(math.cos(th) * normal[0] + math.sin(th) * normal[1]), 0.05)
-    far = dist[j] > max(settings.split_min_m, settings.split_sigma * scan.sigma[idx[j]] * cos_inc)
-    m = settings.min_points
-    inner = m <= j <= len(idx) - 1 - m  # both sides long enough to be plates of their own
-    return j if far and inner else k
 
 
 def _merge(scan: AveragedScan, pieces: list[np.ndarray], settings: LaserSettings) -> list[Segment]:

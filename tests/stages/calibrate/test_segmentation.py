@@ -163,9 +163,7 @@ def test_post_in_front_of_the_back_plate() -> None:
     with pytest.raises(Rejected):
         find_morozov(scan, segments, stand, placement, SETTINGS)
     joined = join_occluded(scan, segments, SETTINGS)
-    # two pieces and the post become one plate (other surfaces seen past an occluder may
-    # be joined too)
-    assert len(joined) <= len(segments) - 2
+    assert len(joined) == len(segments) - 2  # two pieces and the post become one plate
     obs = find_morozov(scan, joined, stand, placement, SETTINGS)
     for name, p in truth.items():
         assert np.linalg.norm(obs.feature(name) - p) < 0.004, name
