@@ -22,16 +22,13 @@ writes ``benchmarks/results/bench_calibrate_rig.json``.
 from __future__ import annotations
 
 import argparse
-import datetime
-import hashlib
 import json
 import math
-import platform
-import subprocess
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from hybridnav.benchmarks import results
 from hybridnav.datasets.errors import CalibrationError
 from hybridnav.datasets.simulate.rig_board import RigBoardOptions, RigSession, simulate_rig_board
 from hybridnav.stages.calibrate.calibrate import calibrate_views
@@ -166,41 +163,15 @@ def benchmark(seeds: tuple[int, ...]) -> dict[str, Any]:
     return cases
 
 
-def _commit() -> str:
-    try:
-        return subprocess.run(
-            ["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True,
-            cwd=Path(__file__).parent,
-        ).stdout.strip()  # fmt: skip
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="3 seeds instead of 10")
     args = parser.parse_args()
     seeds = SEEDS_QUICK if args.quick else SEEDS_FULL
     figures = benchmark(seeds)
-    digest = hashlib.sha256(
-        json.dumps({"seeds": seeds, "config": CalibrateConfig().model_dump(mode="json")},
-                   sort_keys=True).encode()
-    ).hexdigest()[:16]  # fmt: skip
-    RESULT.parent.mkdir(parents=True, exist_ok=True)
-    RESULT.write_text(
-        json.dumps(
-            {
-                "commit": _commit(),
-                "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-                "machine": platform.platform(),
-                "config_digest": digest,
-                "figures": {k: v["summary"] for k, v in figures.items()},
-                "sessions": {k: v["sessions"] for k, v in figures.items()},
-            },
-            indent=1,
-        )
-        + "\n"
-    )
+    setup = {"seeds": seeds, "config": CalibrateConfig().model_dump(mode="json")}
+    summary = {k: {"summary": v["summary"], "sessions": v["sessions"]} for k, v in figures.items()}
+    results.write_result("bench_calibrate_rig", summary, setup, RESULT.parent)
     print(f"wrote {RESULT}")
 
 

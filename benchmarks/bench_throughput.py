@@ -25,21 +25,19 @@ from __future__ import annotations
 
 import argparse
 import csv
-import hashlib
 import json
 import os
-import platform
 import resource
 import shutil
 import subprocess
 import sys
 import tempfile
 import time
-from datetime import UTC, datetime
 from pathlib import Path
 
 import cv2
 import numpy as np
+from hybridnav.benchmarks import results
 
 SIM_ARGS = ("--scene", "urban", "--seed", "3", "--vertical-laser", "--image-scale", "0.625")
 """640×480 camera (0.625 of 1024×768), both lasers; the rest at the simulator's defaults."""
@@ -135,14 +133,6 @@ def measure(root: Path, config: Path | None) -> dict[str, object]:
     }
 
 
-def _commit() -> str:
-    here = Path(__file__).resolve().parent
-    r = subprocess.run(
-        ["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True, text=True
-    )
-    return r.stdout.strip() or "unknown"
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--minutes", type=float, nargs="+", default=[1.0, 5.0])
@@ -159,18 +149,8 @@ def main() -> None:
     if len(figures) > 1:
         per_min = [f["cpu_s_per_data_minute"] for f in figures.values()]
         figures["cpu_per_minute_spread"] = max(per_min) / min(per_min) - 1.0
-    digest = hashlib.sha256(
-        json.dumps({"sim": SIM_ARGS, "config": args.config and args.config.read_text()}).encode()
-    ).hexdigest()[:16]
-    doc = {
-        "commit": _commit(),
-        "date": datetime.now(UTC).isoformat(timespec="seconds"),
-        "machine": f"{platform.node()} {platform.machine()} {os.cpu_count()} cpus",
-        "config_digest": digest,
-        "figures": figures,
-    }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
+    setup = {"sim": SIM_ARGS, "config": args.config and args.config.read_text()}
+    results.write_result("bench_throughput", figures, setup, args.out.parent)
     if args.data is None:
         shutil.rmtree(data, ignore_errors=True)
 

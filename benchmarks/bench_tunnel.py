@@ -20,15 +20,12 @@ into ``--sessions`` (default ``/tmp/hybridnav_bench_tunnel``) and reused.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
-import os
-import platform
-import subprocess
 import tempfile
 import time
-from datetime import UTC, datetime
 from pathlib import Path
+
+from hybridnav.benchmarks import results
 
 SESSIONS = {
     "none": ("tunnel", "none", 9101),
@@ -116,14 +113,6 @@ def _print(label: str, f: dict) -> None:
     )
 
 
-def _commit() -> str:
-    root = Path(__file__).resolve().parents[1]
-    proc = subprocess.run(
-        ["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, check=False
-    )
-    return proc.stdout.strip() or "unknown"
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sessions", type=Path, default=Path("/tmp/hybridnav_bench_tunnel"))
@@ -149,21 +138,7 @@ def _record(session: str, name: str, f: dict) -> None:
     different sessions may go at once)."""
     figures = json.loads(RESULT.read_text())["figures"] if RESULT.is_file() else {}
     figures.setdefault(session, {})[name] = f
-    RESULT.parent.mkdir(parents=True, exist_ok=True)
-    digest = hashlib.sha256(json.dumps(CONFIGS, sort_keys=True).encode()).hexdigest()
-    RESULT.write_text(
-        json.dumps(
-            {
-                "commit": _commit(),
-                "date": datetime.now(UTC).isoformat(timespec="seconds"),
-                "machine": f"{platform.node()} {os.cpu_count()} cpus",
-                "config_digest": digest[:12],
-                "figures": figures,
-            },
-            indent=2,
-        )
-        + "\n"
-    )
+    results.write_result("bench_tunnel", figures, CONFIGS, RESULT.parent)
 
 
 if __name__ == "__main__":
