@@ -35,6 +35,7 @@ import gtsam
 import numpy as np
 import pandas as pd
 from evo.core import filters, metrics, sync
+from evo.core.geometry import GeometryException
 from evo.core.sync_method import SyncMethod
 from evo.core.trajectory import PoseTrajectory3D
 from evo.core.units import Unit
@@ -168,8 +169,12 @@ def evaluate(
     cos = np.clip((np.trace(R_err, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
     rotation = np.degrees(np.arccos(cos))
     aligned_est = copy.deepcopy(est)
-    aligned_est.align(ref, correct_scale=False)
-    aligned = np.linalg.norm(aligned_est.positions_xyz - ref.positions_xyz, axis=1)
+    try:
+        aligned_est.align(ref, correct_scale=False)
+        aligned = np.linalg.norm(aligned_est.positions_xyz - ref.positions_xyz, axis=1)
+    except GeometryException:
+        # Collinear positions: Umeyama has no unique rotation; the gauge frame stands in.
+        aligned = unaligned
     length = float(ref.path_length)
     summary: dict[str, Any] = {
         "poses": int(ref.num_poses),
