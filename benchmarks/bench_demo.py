@@ -100,7 +100,7 @@ def main() -> None:
     console.print(f"second run (datasets and every stage cached): {cached_wall:.1f} s")
     metrics = [json.loads((out / s / "metrics.json").read_text()) for s in SESSIONS]
     figures = {
-        "key_figures": {label: value for label, value, _ in key_figures(*metrics)},
+        "key_figures": {label: value for label, value, _ in key_figures(*metrics, stage_wall)},
         "demo_wall_s": wall,
         "demo_cpu_s": cpu,
         "budget_s": BUDGET_S,

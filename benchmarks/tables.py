@@ -278,7 +278,7 @@ def demo_output(results: dict[str, dict[str, Any] | None], link: str) -> list[st
     # The demo's own function names the figures and their units (values None here).
     rows = [
         (label, format_value(values.get(label)), unit)
-        for label, _, unit in key_figures({"cost": {}}, {"cost": {}})
+        for label, _, unit in key_figures({}, {}, None)
     ]
     width = max(len(label) for label, _, _ in rows)
     lines = ["```", "hybridnav demo: key figures (from metrics.json)"]

@@ -10,6 +10,7 @@ datasets and every cached stage output.
 
 from __future__ import annotations
 
+import csv
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -88,15 +89,24 @@ def _get(data: dict[str, Any] | None, *keys: str | int) -> Any:
     return data
 
 
+def stage_wall_s(folder: Path) -> float:
+    """Total wall time of the stages ``cost.csv`` lists (the report's own is not known)."""
+    path = folder / "cost.csv"
+    if not path.is_file():
+        return 0.0
+    with open(path, newline="", encoding="utf-8") as fh:
+        return sum(float(row["wall_s"]) for row in csv.DictReader(fh))
+
+
 def key_figures(
-    calibration: dict[str, Any], navigation: dict[str, Any]
+    calibration: dict[str, Any], navigation: dict[str, Any], stage_wall_s: float | None
 ) -> list[tuple[str, Any, str]]:
-    """(label, value from metrics.json, unit) of the demo's summary table."""
+    """(label, value from metrics.json, unit) of the demo's summary table; the stages' wall
+    time comes from their ``cost.csv`` (timings are kept out of metrics.json)."""
     chosen = _get(calibration, "calibration", "methods", 0)
     fused = _get(navigation, "trajectory", "fused")
     imu = _get(navigation, "trajectory", "imu_only")
     dist = _get(navigation, "map", "distance_to_world")
-    wall = sum(c["wall_s"] for m in (calibration, navigation) for c in m["cost"].values())
     return [
         ("calibration method", _get(chosen, "method"), ""),
         ("T_CL rotation error", _get(chosen, "errors", "rotation_error_deg"), "deg"),
@@ -120,7 +130,7 @@ def key_figures(
             _get(navigation, "map", "distance_to_world_aligned", "mean_m"),
             "m",
         ),
-        ("stage wall time, both runs", wall, "s"),
+        ("stage wall time, both runs", stage_wall_s, "s"),
     ]
 
 
@@ -166,7 +176,8 @@ def demo(
     table.add_column("figure")
     table.add_column("value", justify="right")
     table.add_column("unit")
-    for label, value, unit in key_figures(*metrics):
+    wall = sum(stage_wall_s(out / n) for n in (CALIBRATION_NAME, NAVIGATION_NAME))
+    for label, value, unit in key_figures(*metrics, wall):
         table.add_row(label, format_value(value), unit)
     console.print(table)
     for name in (CALIBRATION_NAME, NAVIGATION_NAME):

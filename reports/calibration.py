@@ -137,6 +137,8 @@ def summary(
             "warnings": _warnings(est),
         }
         methods.append(entry)
+    if stage_metrics is not None:  # timings go to cost.csv, not into metrics.json
+        stage_metrics = {k: v for k, v in stage_metrics.items() if k != "timings_s"}
     out: dict[str, Any] = {"methods": methods, "stage": stage_metrics}
     if views is not None and "accepted" in views:
         ok = accepted_mask(views)

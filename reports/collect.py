@@ -43,6 +43,10 @@ class Collected:
     views: pd.DataFrame | None = None
     cloud: MapCloud | None = None
     notes: dict[str, list[str]] = field(default_factory=dict)
+    cost: dict[str, dict[str, float | None]] = field(default_factory=dict)
+    """Each earlier stage's timings and memory: ``cost.csv`` and the cost figure only, never
+    ``metrics.json`` or the report's text, which two runs of the same inputs must give
+    byte for byte (docs/decisions/23-reproducible-reports.md)."""
 
 
 def calibration_dir(out_dir: Path, kind: str, calibration: Path | None) -> Path | None:
@@ -105,6 +109,7 @@ def collect(
     c = Collected(out_dir=out_dir, metrics={})
     c.calibration_dir = calibration_dir(out_dir, ds.info.kind, calibration)
     c.notes = stage_notes(earlier)
+    c.cost = cost_table(earlier)
     map_metrics = read_json(out_dir / "map_metrics.json")
     fusion = read_json(out_dir / "fuse_metrics.json")
     if fusion is not None:
@@ -128,7 +133,6 @@ def collect(
         "fusion": fusion,
         "trajectory": _trajectories(c, config, fusion),
         "map": map_metrics,
-        "cost": cost_table(earlier),
         "notes": c.notes,
     }
     return c

@@ -274,27 +274,18 @@ def map_section(c: Collected, fw: FigureWriter) -> Section | None:
 
 
 def cost_section(c: Collected, fw: FigureWriter) -> Section | None:
-    cost = c.metrics["cost"]
+    """The stages' cost as a figure; the numbers are in ``cost.csv``, not in the text, so that
+    ``report.md`` is the same for two runs of the same inputs."""
+    cost = c.cost
     if not cost:
         return None
-    rows = tuple(
-        (
-            stage,
-            fmt(v["wall_s"], 3),
-            fmt(v["cpu_s"], 3),
-            fmt(v["peak_rss_mb"], 4),
-            fmt(v["data_duration_s"], 4),
-            fmt(v["time_over_real_time"], 3),
-        )
-        for stage, v in cost.items()
-    )
-    table = Table(
-        ("stage", "wall (s)", "CPU (s)", "peak memory (MB)", "data (s)", "time / real time"),
-        rows,
-        "From the runner's manifests; the report stage's own cost appears after a rebuild.",
+    text = Paragraph(
+        "Wall time, CPU time, peak memory and time over real time of every stage before the "
+        "report are in cost.csv (timings differ from run to run, so they stay out of this "
+        "text and metrics.json)."
     )
     figure = fw.add("cost", lambda: fig.cost_bars(cost), "Cost per stage.")
-    return Section("cost", "Cost", (table, figure))
+    return Section("cost", "Cost", (text, figure))
 
 
 def notes_section(c: Collected) -> Section | None:

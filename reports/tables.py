@@ -46,8 +46,8 @@ def write_tables(c: Collected, folder: Path) -> list[str]:
         rows = [{"method": m["method"], **(m["errors"] or {})} for m in cal["methods"]]
         _write(pd.DataFrame(rows), folder / "calibration_errors.csv")
         written.append("calibration_errors.csv")
-    if c.metrics["cost"]:
-        rows = [{"stage": s, **v} for s, v in c.metrics["cost"].items()]
+    if c.cost:
+        rows = [{"stage": s, **v} for s, v in c.cost.items()]
         _write(pd.DataFrame(rows), folder / "cost.csv")
         written.append("cost.csv")
     return written

@@ -202,7 +202,9 @@ def _outputs(ds_root: Path, out_dir: Path) -> None:
     )
 
 
-def build_report(run: Run, config: ReportConfig | None = None) -> None:
+def build_report(
+    run: Run, config: ReportConfig | None = None, earlier: tuple[StageRecord, ...] = EARLIER
+) -> None:
     """Run the report stage the way the runner does (a work folder, then moved into place)."""
     work = run.out_dir / ".work" / "report-test"
     shutil.rmtree(work, ignore_errors=True)
@@ -213,7 +215,7 @@ def build_report(run: Run, config: ReportConfig | None = None) -> None:
         work_dir=work,
         config=config or ReportConfig(),
         calibration=run.calibration,
-        earlier=EARLIER,
+        earlier=earlier,
     )
     STAGE.run(ctx)
     for path in sorted(p for p in work.rglob("*") if p.is_file()):

@@ -201,6 +201,6 @@ def test_report_rebuild(demo_run: DemoRun) -> None:
     )
     assert done.returncode == 0, done.stderr[-2000:]
     after = json.loads((out / "metrics.json").read_text())
-    for key_ in ("trajectory", "map", "calibration", "fusion", "inspect", "cost"):
+    for key_ in ("trajectory", "map", "calibration", "fusion", "inspect"):
         assert after[key_] == before[key_], key_
     assert read_manifest(out, "report").key == key

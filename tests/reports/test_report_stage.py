@@ -5,13 +5,15 @@ from __future__ import annotations
 import json
 import re
 import shutil
+from dataclasses import replace
 
 import numpy as np
+import pandas as pd
 import pytest
 from hybridnav.datasets.geometry import rotation_angle_deg
 from hybridnav.reports.html import is_self_contained
 
-from .conftest import T_C_L_EST, T_C_L_TRUE, Run, build_report
+from .conftest import EARLIER, T_C_L_EST, T_C_L_TRUE, Run, build_report
 
 
 def test_every_section_is_in_both_renderings(handmade: Run) -> None:
@@ -49,10 +51,26 @@ def test_metrics_json_gathers_the_stage_outputs(handmade: Run) -> None:
     assert m["inspect"] == json.loads((out / "inspect.json").read_text())
     assert m["map"] == json.loads((out / "map_metrics.json").read_text())
     assert m["fusion"] == json.loads((out / "fuse_metrics.json").read_text())
-    assert m["cost"]["fuse"]["wall_s"] == 3.0
-    assert m["cost"]["fuse"]["time_over_real_time"] == pytest.approx(1.5)
+    assert "cost" not in m  # timings only in cost.csv: metrics.json is reproducible
+    cost = pd.read_csv(out / "cost.csv").set_index("stage")
+    assert cost.loc["fuse", "wall_s"] == 3.0
+    assert cost.loc["fuse", "time_over_real_time"] == pytest.approx(1.5)
     assert m["notes"]["map"] == ["map note"]
     assert m["dataset"]["calibration"] == str(handmade.calibration.resolve())
+
+
+def test_report_text_and_metrics_are_reproducible(handmade: Run, tmp_path) -> None:
+    """Another run's timings change cost.csv only, never report.md or metrics.json."""
+    copy = Run(tmp_path / "ds", tmp_path / "out", handmade.calibration)
+    shutil.copytree(handmade.root, copy.root)
+    shutil.copytree(handmade.out_dir, copy.out_dir)
+    slower = tuple(replace(r, wall_s=10 * r.wall_s, cpu_s=7 * r.cpu_s) for r in EARLIER)
+    build_report(copy, earlier=slower)
+    assert (copy.out_dir / "report.md").read_text() == (handmade.out_dir / "report.md").read_text()
+    a, b = (json.loads((r.out_dir / "metrics.json").read_text()) for r in (handmade, copy))
+    a["dataset"].pop("root"), b["dataset"].pop("root")
+    assert a == b
+    assert (copy.out_dir / "cost.csv").read_bytes() != (handmade.out_dir / "cost.csv").read_bytes()
 
 
 def test_calibration_errors_against_the_truth(handmade: Run) -> None:
