@@ -14,7 +14,9 @@ SPEC section 2):
 * ``world/stand`` (calibration sessions): the stand pose the camera measured in every
   view (the calibrate stage's ``calibration_stand_poses.csv``) and its outline;
   ``world/stand_truth``: the true pose and outline, when the session has a truth;
-  ``world/trajectories/{gt,fused,imu_only}``; ``world/map``.
+  ``world/trajectories/{gt,fused,imu_only}``; ``world/trajectories/fused/uncertainty``:
+  the fused keyframes' position ellipsoids (3σ, from ``trajectory_fused_cov.csv``);
+  ``world/map``.
 * ``metrics/...``: position errors and NEES over time.
 
 One timeline, ``time``, from the sensor timestamps (shown as a date for epoch
@@ -48,9 +50,11 @@ from hybridnav.datasets.stands import (
 )
 from hybridnav.reports.collect import Collected
 from hybridnav.reports.config import ReportConfig
-from hybridnav.stages.fuse.metrics import read_tum
+from hybridnav.stages.fuse.evaluate import FUSED_COV, TRAJECTORIES
+from hybridnav.stages.fuse.metrics import read_covariances, read_tum
 from hybridnav.stages.map.extrinsics import laser_mounts
 from matplotlib import colormaps
+from scipy.spatial.transform import Rotation
 
 TIMELINE = "time"
 EPOCH_NS = 10**18
@@ -385,6 +389,61 @@ def _log_paths(rec: rr.RecordingStream, c: Collected) -> None:
         )
 
 
+FUSED_TUM = TRAJECTORIES["fused"]
+UNCERTAINTY_SIGMAS = 3.0
+"""The fused keyframes' position ellipsoids are drawn at this many σ."""
+MAX_ELLIPSOIDS = 2000
+"""At most this many keyframe ellipsoids (evenly decimated): enough to see the uncertainty
+grow and shrink along a drive, few enough for the viewer."""
+
+
+def position_ellipsoids(
+    poses: np.ndarray, covariances: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Centres, half sizes (``UNCERTAINTY_SIGMAS`` σ) and xyzw quaternions of the position
+    uncertainty of each pose, in the world frame.
+
+    The marginal covariance is in the body frame (GTSAM Pose3 tangent, rotation then
+    translation), so its position block is turned into W by ``R_W_B``; its eigenvectors
+    are the ellipsoid's axes.  Poses whose covariance is not finite are left out.
+    """
+    keep = np.all(np.isfinite(covariances.reshape(len(covariances), -1)), axis=1)
+    poses, covariances = poses[keep], covariances[keep]
+    R = poses[:, :3, :3]
+    cov_W = R @ covariances[:, 3:, 3:] @ np.transpose(R, (0, 2, 1))
+    values, axes = np.linalg.eigh(0.5 * (cov_W + np.transpose(cov_W, (0, 2, 1))))
+    axes[np.linalg.det(axes) < 0, :, 2] *= -1.0  # a rotation, not a reflection
+    half = UNCERTAINTY_SIGMAS * np.sqrt(np.clip(values, 0.0, None))
+    quats = Rotation.from_matrix(axes).as_quat()
+    return poses[:, :3, 3], half, quats
+
+
+def _log_uncertainty(rec: rr.RecordingStream, c: Collected) -> None:
+    """``world/trajectories/fused/uncertainty``: each fused keyframe's position ellipsoid."""
+    tum, cov_csv = c.out_dir / FUSED_TUM, c.out_dir / FUSED_COV
+    if not (tum.is_file() and cov_csv.is_file()):
+        return
+    poses = np.asarray(read_tum(tum).poses_se3)
+    _, covariances = read_covariances(cov_csv)
+    if len(poses) == 0 or len(poses) != len(covariances):
+        return
+    step = max(1, -(-len(poses) // MAX_ELLIPSOIDS))
+    centres, half, quats = position_ellipsoids(poses[::step], covariances[::step])
+    if len(centres) == 0:
+        return
+    rec.log(
+        "world/trajectories/fused/uncertainty",
+        rr.Ellipsoids3D(
+            centers=centres,
+            half_sizes=half,
+            quaternions=quats,
+            colors=TRAJECTORY_COLORS["fused"],
+            fill_mode=rr.components.FillMode.MajorWireframe,
+        ),
+        static=True,
+    )
+
+
 def _log_map(rec: rr.RecordingStream, c: Collected, limit: int) -> None:
     cloud = c.cloud
     if cloud is None or len(cloud.points_W) == 0:
@@ -440,6 +499,7 @@ def write_recording(
         _log_body(rec, ds, c, time, config.rerun_pose_hz)
         _log_stand(rec, ds, c, time)
         _log_paths(rec, c)
+        _log_uncertainty(rec, c)
         _log_map(rec, c, config.rerun_map_points)
         _log_metrics(rec, c, time)
         _log_streams(rec, ds, mounts, time, config, progress)

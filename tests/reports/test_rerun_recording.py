@@ -23,6 +23,7 @@ EXPECTED_NAVIGATION = {
     "/world/body/laser/scan",
     "/world/trajectories/gt",
     "/world/trajectories/fused",
+    "/world/trajectories/fused/uncertainty",
     "/world/trajectories/imu_only",
     "/world/map",
     "/metrics/position_error/fused",
@@ -83,3 +84,21 @@ def test_laser_points_on_the_images(handmade: Run) -> None:
     assert n["/world/body/laser/scan"] == 20
     assert n["/world/body"] == 400
     assert n["/metrics/position_error/fused"] == 40
+
+
+def test_position_ellipsoids_follow_the_covariance() -> None:
+    """A body-frame σ of (0.1, 0.2, 0.3) m on a body yawed by 90° gives 3σ half sizes along
+    the world axes the body axes point to, and no ellipsoid for a covariance that is NaN."""
+    import numpy as np
+    from hybridnav.reports.rerun_log import position_ellipsoids
+    from scipy.spatial.transform import Rotation
+
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_euler("z", 90, degrees=True).as_matrix()
+    T[:3, 3] = (1.0, 2.0, 3.0)
+    P = np.diag([1e-4, 1e-4, 1e-4, 0.01, 0.04, 0.09])
+    centres, half, quats = position_ellipsoids(np.stack([T, T]), np.stack([P, P * np.nan]))
+    assert centres.tolist() == [[1.0, 2.0, 3.0]]
+    axes = Rotation.from_quat(quats[0]).as_matrix()
+    extent = np.abs(axes) @ half[0]  # the ellipsoid's half extent along world x, y, z
+    np.testing.assert_allclose(extent, [0.6, 0.3, 0.9], atol=1e-9)
