@@ -49,10 +49,9 @@ def calibrate(
     from hybridnav.pipeline.cli_run import batch_exit_code, execute
     from hybridnav.pipeline.config import read_config_file
 
-    stages = ["calibrate", "report"] if report else ["calibrate"]
-    if method is None:
-        results = execute([dataset], out, config=config, stages=stages, console=Console())
-    else:
+    def run(stages: list[str]) -> list:
+        if method is None:
+            return execute([dataset], out, config=config, stages=stages, console=Console())
         # Validate the user's file as given (errors name it), then run with the override.
         prepare_jobs([dataset], out, config=config, stages=stages)
         raw = read_config_file(config) if config is not None else {}
@@ -61,7 +60,14 @@ def calibrate(
         with tempfile.TemporaryDirectory(prefix="hybridnav-calibrate-") as tmp:
             effective = Path(tmp) / "config.yaml"
             effective.write_text(yaml.safe_dump(raw, sort_keys=False), encoding="utf-8")
-            results = execute([dataset], out, config=effective, stages=stages, console=Console())
+            return execute([dataset], out, config=effective, stages=stages, console=Console())
+
+    # The report only after a calibration ran: on a session of another kind nothing runs
+    # and the exit code says why (2), instead of a report of nothing.
+    results = run(["calibrate"])
+    calibrated = all(r.ok and "calibrate" not in r.not_applicable for r in results)
+    if report and calibrated:
+        results = run(["calibrate", "report"])
     for r in results:
         if r.ok and r.out_dir is not None and "calibrate" not in r.not_applicable:
             _print_summary(Path(r.out_dir), Console())

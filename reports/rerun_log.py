@@ -37,7 +37,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 from hybridnav.datasets.calibration_file import Calibration, read_calibration
 from hybridnav.datasets.dataset import Dataset
-from hybridnav.datasets.errors import DatasetError, StageError
+from hybridnav.datasets.errors import DatasetError
 from hybridnav.datasets.geometry import invert_T, quat_wxyz_to_xyzw, transform_points
 from hybridnav.datasets.groundtruth import read_stand_poses
 from hybridnav.datasets.progress import Progress
@@ -484,14 +484,22 @@ def write_recording(
     config: ReportConfig,
     progress: Callable[[int, str], Progress],
 ) -> None:
-    """Write ``recording.rrd`` for one dataset (layout in the module docstring)."""
+    """Write ``recording.rrd`` for one dataset (layout in the module docstring).
+
+    rerun's own file sink writes from a thread of its own, which deadlocked on a full disk
+    (issue 23): here rerun encodes into memory and this process writes the bytes once
+    everything is logged, so a full or read-only disk is an ``OSError`` at once, which
+    the runner reports as one line with the earlier outputs intact.  (rerun's binary
+    stream cannot be drained piecewise into one file: every read is a whole RRD stream.)
+    """
     rec = rr.RecordingStream(
         "hybridnav", recording_id=f"hybridnav-{ds.name}", send_properties=False
     )
     rec.set_log_time_enabled(False)
     rec.set_log_tick_enabled(False)
+    memory = rec.memory_recording()
     try:
-        rec.save(path, default_blueprint=_blueprint(ds.info.kind))
+        rec.send_blueprint(_blueprint(ds.info.kind), make_active=False, make_default=True)
         rec.send_recording_name(ds.name)
         time = _Time(_epoch(ds, c))
         mounts = mounts_used(ds, c)
@@ -503,24 +511,12 @@ def write_recording(
         _log_map(rec, c, config.rerun_map_points)
         _log_metrics(rec, c, time)
         _log_streams(rec, ds, mounts, time, config, progress)
-        _flush(rec, path)
+        write_bytes(path, memory.drain_as_bytes())
     finally:
-        # Whatever happened, the sink's writer thread is stopped here, never left
-        # for the interpreter's exit to wait on (issue 23: disk full hung the run).
         rec.disconnect()
 
 
-FLUSH_TIMEOUT_S = 60.0
-"""Longest wait for rerun's file-writer thread to write what was logged: far above the
-seconds a report's recording takes, short enough that a stuck disk ends the run."""
-
-
-def _flush(rec: rr.RecordingStream, path: Path) -> None:
-    """Wait (bounded) for the recording to reach the disk; a writer that died or hangs
-    (disk full, read-only) becomes a ``StageError`` naming the file."""
-    try:
-        rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
-    except RuntimeError as exc:
-        raise StageError(
-            f"{path}: the rerun file writer failed ({exc}); disk full or not writable?"
-        ) from exc
+def write_bytes(path: Path, data: bytes) -> None:
+    """Write the encoded recording (an ``OSError`` on a full or read-only disk)."""
+    with open(path, "wb") as fh:
+        fh.write(data)

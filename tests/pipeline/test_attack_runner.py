@@ -7,6 +7,7 @@ docs/decisions/23-attack-suite.md records which ones were seen failing on main.
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import os
 import subprocess
@@ -19,12 +20,12 @@ import pytest
 import rerun as rr
 import yaml
 from conftest import write_dataset
-from hybridnav.datasets.errors import ConfigError, InputError, StageError
+from hybridnav.datasets.errors import ConfigError, InputError
 from hybridnav.pipeline.cli import main
 from hybridnav.pipeline.cli_run import batch_exit_code
 from hybridnav.pipeline.runner import run_job
 from hybridnav.pipeline.workspace import MANIFEST_DIR, manifest_path, outputs_intact, read_manifest
-from hybridnav.reports.rerun_log import _flush
+from hybridnav.reports.rerun_log import write_bytes
 from runner_helpers import run_toy, toy_specs
 from toy_stages import UNTRUSTED_REGISTRY
 
@@ -177,15 +178,18 @@ def test_8_disk_full_ends_fast_with_one_line_and_earlier_outputs_intact(make_dat
 
 
 def test_8_rerun_writer_on_a_full_disk_raises_instead_of_hanging(tmp_path) -> None:
+    """The recording's bytes are written by this process (``write_bytes``), never by
+    rerun's file-sink thread, which deadlocked in ``disconnect`` on a full disk."""
     with _tmpfs(tmp_path / "small", "256k") as small:
         rec = rr.RecordingStream("t", recording_id="disk-full", send_properties=False)
-        rec.save(small / "recording.rrd")
+        memory = rec.memory_recording()
         t0 = time.perf_counter()
         try:
             for _ in range(40):
                 rec.log("p", rr.Points3D(np.random.default_rng(0).random((20000, 3))))
-            with pytest.raises(StageError, match="rerun file writer failed"):
-                _flush(rec, small / "recording.rrd")
+            with pytest.raises(OSError) as raised:
+                write_bytes(small / "recording.rrd", memory.drain_as_bytes())
+            assert raised.value.errno == errno.ENOSPC
         finally:
             rec.disconnect()
         assert time.perf_counter() - t0 < 30

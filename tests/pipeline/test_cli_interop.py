@@ -19,9 +19,11 @@ def test_calibration_without_T_CL_fails_before_any_stage(tmp_path: Path) -> None
     bad = tmp_path / "calibration.yaml"
     bad.write_text("method: joint\nviews: {used: 3}\n", encoding="utf-8")
     out = tmp_path / "out"
-    proc = _cli("run", str(tmp_path), "--out", str(out), "--calibration", str(bad))
+    (tmp_path / "ds").mkdir()
+    proc = _cli("run", str(tmp_path / "ds"), "--out", str(out), "--calibration", str(bad))
     assert proc.returncode == 2
-    assert proc.stderr.strip() == f"error: {bad}: key 'T_CL': required key is missing"
+    expected = f"error: {bad}: key 'T_CL': --calibration: required key is missing"
+    assert proc.stderr.strip() == expected
     assert not out.exists()
 
 
