@@ -102,6 +102,13 @@ class _RichProgress:
         return _Bar()
 
 
+def _safe(text: str, limit: int) -> str:
+    """A name from the data (a bag's dataset name, a topic) safe for the terminal."""
+    from hybridnav.datasets.limits import printable as bounded
+
+    return bounded(text, limit)
+
+
 def _fmt(value: float | None, spec: str = ".3g", unit: str = "") -> str:
     return "-" if value is None else f"{value:{spec}}{unit}"
 
@@ -111,7 +118,7 @@ def _table(title: str, columns: tuple[str, ...], rows: list[tuple[str, ...]]) ->
     for i, column in enumerate(columns):
         table.add_column(column, justify="left" if i == 0 else "right", overflow="fold")
     for row in rows:
-        table.add_row(*(escape(cell) for cell in row))
+        table.add_row(*(escape(_safe(cell, 200)) for cell in row))
     return table
 
 
@@ -120,7 +127,7 @@ def _print_report(console: Console, report: InspectReport) -> None:
     truth = ", ".join(report.ground_truth) or "none"
     head = f"{report.kind} session ({report.source_format}{stand})"
     console.print(
-        f"[bold]{escape(report.dataset)}[/bold]: {head}, "
+        f"[bold]{escape(_safe(report.dataset, 200))}[/bold]: {escape(_safe(head, 200))}, "
         f"{_fmt(report.duration_s, '.1f', ' s')}, ground truth: {truth}"
     )
     sensors = report.sensors

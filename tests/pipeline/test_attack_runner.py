@@ -257,3 +257,18 @@ def test_tracebacks_a_truncated_tum_file_is_bad_input(tmp_path) -> None:
     path.write_text("0.0 0 0 0 0 0 0 1\n0.1 0 0 0 0 0 0\n")  # the last line cut short
     with pytest.raises(InputError, match="not a readable TUM trajectory"):
         read_tum(path)
+
+
+def test_4_inspect_tables_never_print_escapes_raw() -> None:
+    """A bag's dataset or topic name reaches ``inspect``'s tables escaped, never raw."""
+    import io
+
+    from hybridnav.pipeline.cli_inspect import _table
+    from rich.console import Console
+
+    out = io.StringIO()
+    Console(file=out, force_terminal=False, width=200).print(
+        _table("sensors", ("name", "kind"), [("\x1b[2Jcam0\x07", "camera")])
+    )
+    assert "\x1b" not in out.getvalue() and "\x07" not in out.getvalue()
+    assert "cam0" in out.getvalue()
