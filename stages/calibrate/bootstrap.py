@@ -15,6 +15,7 @@ from hybridnav.datasets.errors import CalibrationError
 from hybridnav.stages.calibrate.calibrate import CalibrationRun, run_method
 from hybridnav.stages.calibrate.config import CalibrateConfig
 from hybridnav.stages.calibrate.posemath import local
+from hybridnav.stages.calibrate.view_bootstrap import spread_of
 
 
 def bootstrap_spread(run: CalibrationRun, K: np.ndarray, config: CalibrateConfig) -> dict[str, Any]:
@@ -41,20 +42,9 @@ def bootstrap_spread(run: CalibrationRun, K: np.ndarray, config: CalibrateConfig
         deltas.append(local(res.T_C_L, T))
     if not deltas:
         return {"resamples": config.bootstrap, "failed": failed, "method": method}
-    d = np.array(deltas)
-    std = d.std(axis=0, ddof=1) if len(d) > 1 else np.zeros(6)
-    mad = 1.4826 * np.median(np.abs(d - np.median(d, axis=0)), axis=0)
     return {
         "method": method,
         "resamples": config.bootstrap,
         "failed": failed,
-        "rotation_std_deg": np.degrees(std[:3]).tolist(),
-        "translation_std_mm": (1000.0 * std[3:]).tolist(),
-        "rotation_robust_std_deg": np.degrees(mad[:3]).tolist(),
-        "translation_robust_std_mm": (1000.0 * mad[3:]).tolist(),
-        "translation_norm_spread_mm": float(
-            1000.0 * np.std(np.linalg.norm(d[:, 3:], axis=1), ddof=1)
-        )
-        if len(d) > 1
-        else 0.0,
+        **spread_of(np.array(deltas)),
     }

@@ -45,14 +45,21 @@ def linear_view_bootstrap(
         Jw = J[keep] * sw[:, None]
         delta = np.linalg.lstsq(Jw, -r[keep] * sw, rcond=None)[0]
         deltas.append(delta[:6])
-    d = np.array(deltas)
-    std = d.std(axis=0, ddof=1) if len(d) > 1 else np.zeros(6)
-    mad = 1.4826 * np.median(np.abs(d - np.median(d, axis=0)), axis=0)
     return {
         "method": "joint",
         "kind": "linearised (one Gauss-Newton step per resample of the views)",
         "resamples": resamples,
         "failed": 0,
+        **spread_of(np.array(deltas)),
+    }
+
+
+def spread_of(d: np.ndarray) -> dict[str, Any]:
+    """Standard and robust (MAD) spread of (n, 6) tangent deltas of ``T_CL`` resamples:
+    rotation in degrees, translation in millimetres, and of the translation's norm."""
+    std = d.std(axis=0, ddof=1) if len(d) > 1 else np.zeros(6)
+    mad = 1.4826 * np.median(np.abs(d - np.median(d, axis=0)), axis=0)
+    return {
         "rotation_std_deg": np.degrees(std[:3]).tolist(),
         "translation_std_mm": (1000.0 * std[3:]).tolist(),
         "rotation_robust_std_deg": np.degrees(mad[:3]).tolist(),
