@@ -99,6 +99,7 @@ def write_eval(out: Path, ref: Path, est: Path, res: EvalResult, settings: EvalS
             ),
         ),
     )
+    fw.close()  # every figure drawn (in child processes) before the pages embed them
     doc = Document(
         title=f"hybridnav eval: {est.name}",
         subtitle=f"reference {ref.name}",

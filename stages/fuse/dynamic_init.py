@@ -43,6 +43,7 @@ from hybridnav.stages.fuse.scanmatch import (
     planar_scan,
 )
 from scipy.linalg import solve_triangular
+from scipy.stats import chi2
 
 
 @dataclass(frozen=True)
@@ -123,7 +124,9 @@ def laser_moved(
     rest between scans ``LASER_REST_GAP`` apart at ``LASER_REST_SAMPLES`` places (a refused
     match counts as moved); None without scans there.  An IMU cannot tell a steady straight
     drive from standstill; the laser can.  Scans close in time only: scans a second apart
-    in a street match at a wrong place as readily as at the right one."""
+    in a street match at a wrong place as readily as at the right one.  A pair moved when
+    it is both faster than ``speed_m_s`` and significant against ICP's own covariance
+    (``_significant``)."""
     times = np.array([s.t_ns for s in early.scans], dtype=np.int64)
     inside = np.flatnonzero((times >= t_a_ns) & (times <= t_b_ns))
     if inside.size <= LASER_REST_GAP:
@@ -137,9 +140,24 @@ def laser_moved(
         if isinstance(match, str):
             return True
         dt = (times[j] - times[i]) * 1e-9
-        if float(np.linalg.norm(match.T_t_s[:3, 3])) > speed_m_s * dt:
+        fast = float(np.linalg.norm(match.T_t_s[:3, 3])) > speed_m_s * dt
+        if fast and _significant(match):
             return True
     return False
+
+
+REST_SIGNIFICANCE = 0.999
+"""A scan pair's motion counts as motion only when ICP's own covariance puts it outside
+this share of rest: along a street ICP slides centimetres between two scans of a
+standing car (1–2.5 cm on the demo's street at rest, χ² ≤ 3.4; a drive's scans ≥ 2 400)."""
+
+
+def _significant(match: ScanMatch) -> bool:
+    """Whether ``match`` differs from no motion beyond its own uncertainty (χ², the
+    directions a degenerate match dropped left out)."""
+    xi = np.asarray(gtsam.Pose3.Logmap(gtsam.Pose3(match.T_t_s)))
+    d2 = float(xi @ np.linalg.solve(match.covariance, xi))
+    return d2 > float(chi2.ppf(REST_SIGNIFICANCE, 6 - match.dropped.shape[0]))
 
 
 def _node_time(scan: LaserScan) -> int:

@@ -279,7 +279,8 @@ def _trust(
     nothing of it is usable, so nothing is installed."""
     timeline = ImuTimeline(inputs.imu)
     params = preintegration_params(inputs.imu_config, inputs.gravity, config.imu)
-    verdict = assess(result, timeline, params, frontend.matches, frontend.rig.T_B_L, config.trust)
+    matches = frontend.odometry.matches if frontend.odometry is not None else []
+    verdict = assess(result, timeline, params, matches, frontend.rig.T_B_L, config.trust)
     if verdict.status == "failed":
         raise FusionError("; ".join(verdict.reasons))
     return verdict

@@ -37,6 +37,7 @@ import numpy as np
 from hybridnav.stages.fuse.config import TrustSettings
 from hybridnav.stages.fuse.imu import ImuTimeline
 from hybridnav.stages.fuse.interface import FusionResult
+from hybridnav.stages.fuse.scanmatch import KeyframeMatch
 from scipy.stats import chi2
 
 MIN_ATTEMPTS = 10
@@ -76,7 +77,7 @@ def _share(counts: dict, kind: str, ignore: tuple[str, ...] = ()) -> tuple[float
 
 
 def laser_disagreement(
-    matches: list[tuple[int, int, np.ndarray, float, float]], poses: np.ndarray, T_B_L: np.ndarray
+    matches: list[KeyframeMatch], poses: np.ndarray, T_B_L: np.ndarray
 ) -> tuple[float, float] | None:
     """Median planar residual of the accepted matches against the solved relative poses (m)
     and the median planar step they measured (m); None without matches."""
@@ -84,8 +85,9 @@ def laser_disagreement(
         return None
     T_L_B = np.linalg.inv(T_B_L)
     residual, step = [], []
-    for i, j, T_meas_L, _, _ in matches:
-        T_opt_L = T_L_B @ np.linalg.solve(poses[i], poses[j]) @ T_B_L
+    for match in matches:
+        T_meas_L = match.T_L
+        T_opt_L = T_L_B @ np.linalg.solve(poses[match.target], poses[match.source]) @ T_B_L
         D = np.linalg.solve(T_meas_L, T_opt_L)
         residual.append(float(np.hypot(D[0, 3], D[1, 3])))
         step.append(float(np.hypot(T_meas_L[0, 3], T_meas_L[1, 3])))
@@ -124,7 +126,7 @@ def assess(
     result: FusionResult,
     timeline: ImuTimeline,
     params: gtsam.PreintegrationCombinedParams,
-    matches: list[tuple[int, int, np.ndarray, float, float]],
+    matches: list[KeyframeMatch],
     T_B_L: np.ndarray | None,
     settings: TrustSettings,
 ) -> TrustVerdict:
