@@ -108,5 +108,5 @@ def test_calibrate_on_a_navigation_dataset_is_an_error(kitti_folder: Path, tmp_p
     proc = _cli("calibrate", str(kitti_folder), "--out", str(tmp_path / "out"), "--no-report")
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines() == [
-        f"error: {kitti_folder}: not a calibration session: nothing to calibrate"
+        "error: calibrate does not apply to KITTI (another kind of session): nothing ran"
     ]
