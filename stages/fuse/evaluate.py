@@ -96,11 +96,9 @@ def scan_match_residuals(
     plane (yaw and x, y in the laser frame: what a planar match measures)."""
     if not matches:
         return {"matches": 0}
-    T_L_B = np.linalg.inv(T_B_L)
     rot, trans = [], []
     for m in matches:
-        T_opt_L = T_L_B @ np.linalg.solve(poses[m.target], poses[m.source]) @ T_B_L
-        D = np.linalg.solve(m.T_L, T_opt_L)
+        D = m.residual_L(poses, T_B_L)
         rot.append(abs(np.degrees(np.arctan2(D[1, 0], D[0, 0]))))
         trans.append(float(np.hypot(D[0, 3], D[1, 3])))
     fitness = np.array([m.fitness for m in matches])

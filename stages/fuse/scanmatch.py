@@ -111,6 +111,12 @@ class KeyframeMatch:
     dropped: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     """The match's degenerate directions (``ScanMatch.dropped``)."""
 
+    def residual_L(self, poses: np.ndarray, T_B_L: np.ndarray) -> np.ndarray:
+        """``T_L⁻¹ · T_opt``: the measured motion against the relative pose of the solved
+        body poses ``poses``, in the laser frame (the diagnostics' and trust checks' residual)."""
+        T_opt_L = invert_T(T_B_L) @ np.linalg.solve(poses[self.target], poses[self.source]) @ T_B_L
+        return np.linalg.solve(self.T_L, T_opt_L)
+
 
 def normals_2d(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """In-plane unit normals from neighbouring beams, and a mask of points where that works."""

@@ -83,14 +83,11 @@ def laser_disagreement(
     and the median planar step they measured (m); None without matches."""
     if not matches:
         return None
-    T_L_B = np.linalg.inv(T_B_L)
     residual, step = [], []
     for match in matches:
-        T_meas_L = match.T_L
-        T_opt_L = T_L_B @ np.linalg.solve(poses[match.target], poses[match.source]) @ T_B_L
-        D = np.linalg.solve(T_meas_L, T_opt_L)
+        D = match.residual_L(poses, T_B_L)
         residual.append(float(np.hypot(D[0, 3], D[1, 3])))
-        step.append(float(np.hypot(T_meas_L[0, 3], T_meas_L[1, 3])))
+        step.append(float(np.hypot(match.T_L[0, 3], match.T_L[1, 3])))
     return float(np.median(residual)), float(np.median(step))
 
 
